@@ -1,0 +1,1 @@
+"""The `nicag` command line."""

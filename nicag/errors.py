@@ -1,0 +1,34 @@
+"""Exceptions raised by nicag. Each names the item that is wrong."""
+
+from __future__ import annotations
+
+
+class NicagError(Exception):
+    """Base class: the CLI prints these without a traceback."""
+
+
+class InputError(NicagError, ValueError):
+    """An argument has the wrong shape, dtype, length or non-finite values."""
+
+
+class URDFError(NicagError):
+    """A URDF file is missing, does not parse, or cannot describe a hand."""
+
+
+class HandSpecError(NicagError, ValueError):
+    """A hand specification is inconsistent with itself or with its URDF."""
+
+
+class PluginError(NicagError):
+    """A plugin could not be found, loaded or validated."""
+
+
+class UnknownPluginError(PluginError, KeyError):
+    """No plugin of that name is registered in the group."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class DuplicatePluginError(PluginError):
+    """Two plugins claim the same name in one group."""

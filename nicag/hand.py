@@ -1,0 +1,335 @@
+"""HandSpec (what a hand is) and Hand (what you do with one)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from nicag.errors import HandSpecError, InputError
+from nicag.urdf import MOVABLE_JOINT_TYPES, UrdfInfo, read_urdf
+
+DEFAULT_SURFACE_POINTS = 1536
+SURFACE_CHUNK = 16
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """theta[follower] = multiplier * theta[source] + offset (e.g. DIP = PIP)."""
+
+    follower: str
+    source: str
+    multiplier: float = 1.0
+    offset: float = 0.0
+
+
+def _array(values, name: str, n: int) -> np.ndarray:
+    try:
+        array = np.array(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise HandSpecError(f"{name} must be {n} numbers") from None
+    if array.shape != (n,):
+        raise HandSpecError(f"{name} must have {n} entries (one per joint), got {array.size}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class HandSpec:
+    """Everything nicag needs to know about a hand, with the URDF as the source of truth.
+
+    `joint_names` fixes the order of theta. Limits are in radians (metres for prismatic
+    joints). `couplings` are joints driven by others (J3 = J2 on the DLR/HIT Hand II):
+    theta still has an entry for them and a feasible grasp satisfies them.
+    """
+
+    name: str
+    urdf: Path
+    joint_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    couplings: tuple[Coupling, ...] = ()
+    geometry_links: tuple[str, ...] = ()
+    fingertip_links: tuple[str, ...] = ()
+    pregrasp: np.ndarray | None = None  # open configuration; default: zero, clipped into the limits
+    closed: np.ndarray | None = None  # a closed power-grasp configuration
+    effort: np.ndarray | None = None  # N m (N for prismatic)
+    velocity: np.ndarray | None = None  # rad/s
+    damping: np.ndarray | None = None  # N m s/rad
+    surface_points: int = DEFAULT_SURFACE_POINTS
+    surface_seed: int = 0
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise HandSpecError("a hand needs a non-empty name")
+        set_ = lambda key, value: object.__setattr__(self, key, value)  # noqa: E731 (frozen)
+        set_("urdf", Path(self.urdf))
+        set_("joint_names", tuple(self.joint_names))
+        n = len(self.joint_names)
+        if n == 0:
+            raise HandSpecError(f"hand {self.name!r} has no joints")
+        repeated = sorted({j for j in self.joint_names if self.joint_names.count(j) > 1})
+        if repeated:
+            raise HandSpecError(f"hand {self.name!r} lists joints twice: {', '.join(repeated)}")
+        for key in ("lower", "upper"):
+            set_(key, _array(getattr(self, key), f"hand {self.name!r} {key}", n))
+        bad = [j for j, lo, hi in zip(self.joint_names, self.lower, self.upper) if not lo <= hi]
+        if bad:
+            raise HandSpecError(f"hand {self.name!r}: lower limit above upper limit for {', '.join(bad)}")
+        defaults = {
+            "pregrasp": np.clip(0.0, self.lower, self.upper),
+            "closed": None,
+            "effort": np.full(n, math.inf),
+            "velocity": np.full(n, math.inf),
+            "damping": np.zeros(n),
+        }
+        for key, default in defaults.items():
+            value = getattr(self, key)
+            if value is None and default is None:
+                value = self._default_closed()
+            set_(key, _array(default if value is None else value, f"hand {self.name!r} {key}", n))
+        set_("couplings", tuple(c if isinstance(c, Coupling) else Coupling(*c) for c in self.couplings))
+        self._check_couplings()
+        for key in ("pregrasp", "closed"):
+            self._check_configuration(getattr(self, key), key)
+        set_("geometry_links", tuple(self.geometry_links))
+        set_("fingertip_links", tuple(self.fingertip_links))
+        if int(self.surface_points) < SURFACE_CHUNK:
+            raise HandSpecError(f"hand {self.name!r}: surface_points must be at least {SURFACE_CHUNK}")
+        set_("metadata", dict(self.metadata))
+
+    def _default_closed(self) -> np.ndarray:
+        lower = np.where(np.isfinite(self.lower), self.lower, 0.0)
+        upper = np.where(np.isfinite(self.upper), self.upper, lower)
+        closed = lower + 0.7 * (upper - lower)
+        for c in self.couplings:
+            c = c if isinstance(c, Coupling) else Coupling(*c)
+            if c.follower in self.joint_names and c.source in self.joint_names:
+                i, j = self.joint_names.index(c.follower), self.joint_names.index(c.source)
+                closed[i] = c.multiplier * closed[j] + c.offset
+        return np.clip(closed, lower, upper)
+
+    def _check_couplings(self) -> None:
+        followers = [c.follower for c in self.couplings]
+        for c in self.couplings:
+            for role in ("follower", "source"):
+                joint = getattr(c, role)
+                if joint not in self.joint_names:
+                    raise HandSpecError(f"hand {self.name!r}: coupling {role} {joint!r} is not one of its joints")
+            if c.follower == c.source or c.source in followers:
+                raise HandSpecError(
+                    f"hand {self.name!r}: coupling {c.follower!r} <- {c.source!r} must be driven by a free joint"
+                )
+        if len(set(followers)) != len(followers):
+            raise HandSpecError(f"hand {self.name!r}: a joint is coupled twice")
+
+    def _check_configuration(self, theta: np.ndarray, what: str, tol: float = 1e-9) -> None:
+        out = [j for j, v, lo, hi in zip(self.joint_names, theta, self.lower, self.upper)
+               if not lo - tol <= v <= hi + tol]
+        if out:
+            raise HandSpecError(f"hand {self.name!r}: {what} is outside the joint limits at {', '.join(out)}")
+        for c in self.couplings:
+            i, j = self.index(c.follower), self.index(c.source)
+            if abs(theta[i] - (c.multiplier * theta[j] + c.offset)) > 1e-6:
+                raise HandSpecError(f"hand {self.name!r}: {what} breaks the coupling {c.follower} <- {c.source}")
+
+    # ---- construction -------------------------------------------------------------
+    @classmethod
+    def from_urdf(cls, path: str | Path, name: str | None = None, **overrides) -> "HandSpec":
+        """A spec with defaults read from the URDF; any field can be overridden by keyword.
+
+        Defaults: joints in file order (revolute and prismatic), their limits, effort,
+        velocity and damping, couplings from <mimic> tags, every link with collision
+        geometry, leaf links as fingertips.
+        """
+        info = read_urdf(path)
+        valid = {f.name for f in dataclasses.fields(cls)} - {"name", "urdf"}
+        unknown = sorted(set(overrides) - valid)
+        if unknown:
+            raise HandSpecError(f"unknown HandSpec field(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
+        joint_names = tuple(overrides.pop("joint_names", [j.name for j in info.movable_joints]))
+        movable = {j.name: j for j in info.movable_joints}
+        missing = [j for j in joint_names if j not in movable]
+        if missing:
+            raise HandSpecError(f"{info.path}: no movable joint named {', '.join(map(repr, missing))}")
+        joints = [movable[j] for j in joint_names]
+        parents = {j.parent for j in info.joints}
+        fields: dict[str, Any] = {
+            "joint_names": joint_names,
+            "lower": [j.lower for j in joints],
+            "upper": [j.upper for j in joints],
+            "effort": [j.effort for j in joints],
+            "velocity": [j.velocity for j in joints],
+            "damping": [j.damping for j in joints],
+            "couplings": [Coupling(j.name, *j.mimic) for j in joints if j.mimic],
+            "geometry_links": [link for link in info.links if info.geometry[link]],
+            "fingertip_links": [link for link in info.links if link not in parents and link != info.root_link],
+        }
+        fields.update(overrides)
+        spec = cls(name=name or info.robot_name, urdf=info.path, **fields)
+        spec.check_against_urdf(info)
+        return spec
+
+    def check_against_urdf(self, info: UrdfInfo | None = None) -> None:
+        """Raise HandSpecError unless every joint and link named here is in the URDF."""
+        info = info or read_urdf(self.urdf)
+        movable = {j.name for j in info.joints if j.type in MOVABLE_JOINT_TYPES}
+        missing = [j for j in self.joint_names if j not in movable]
+        if missing:
+            raise HandSpecError(f"hand {self.name!r}: {info.path} has no movable joint {', '.join(missing)}")
+        unlisted = sorted(movable - set(self.joint_names))
+        if unlisted:
+            raise HandSpecError(f"hand {self.name!r}: URDF joints {', '.join(unlisted)} are missing from joint_names")
+        for key in ("geometry_links", "fingertip_links"):
+            unknown = [link for link in getattr(self, key) if link not in info.geometry]
+            if unknown:
+                raise HandSpecError(f"hand {self.name!r}: {key} names links not in the URDF: {', '.join(unknown)}")
+        bare = [link for link in self.geometry_links if not info.geometry[link]]
+        if bare:
+            raise HandSpecError(f"hand {self.name!r}: geometry_links without collision geometry: {', '.join(bare)}")
+
+    # ---- queries -------------------------------------------------------------------
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
+
+    def index(self, joint: str) -> int:
+        try:
+            return self.joint_names.index(joint)
+        except ValueError:
+            raise HandSpecError(f"hand {self.name!r} has no joint {joint!r}") from None
+
+    @property
+    def free_joints(self) -> tuple[str, ...]:
+        """Joints not driven by a coupling: the hand's actuated degrees of freedom."""
+        followers = {c.follower for c in self.couplings}
+        return tuple(j for j in self.joint_names if j not in followers)
+
+
+class Hand:
+    """A loaded hand: its spec plus kinematics, meshes and input checks."""
+
+    def __init__(self, spec: HandSpec):
+        if not isinstance(spec, HandSpec):
+            raise HandSpecError(f"Hand needs a HandSpec, got {type(spec).__name__}")
+        self.spec = spec
+        spec.check_against_urdf(self.urdf_info)
+        self._kinematics: dict = {}
+
+    def __repr__(self) -> str:
+        return f"Hand({self.spec.name!r}, dof={self.spec.dof}, urdf={str(self.spec.urdf)!r})"
+
+    @cached_property
+    def urdf_info(self) -> UrdfInfo:
+        return read_urdf(self.spec.urdf)
+
+    @cached_property
+    def pinocchio_model(self):
+        """The Pinocchio model of the URDF (joint order is Pinocchio's, not theta's)."""
+        import pinocchio
+
+        try:
+            return pinocchio.buildModelFromUrdf(str(self.spec.urdf))
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError with terse text
+            from nicag.errors import URDFError
+
+            raise URDFError(f"{self.spec.urdf}: Pinocchio could not build a model: {exc}") from None
+
+    def kinematics(self, dtype=None, device=None):
+        """A batched, differentiable forward-kinematics module (cached per dtype and device)."""
+        import torch
+
+        from nicag.kinematics import HandKinematics
+
+        dtype = dtype or torch.get_default_dtype()
+        device = torch.device(device or "cpu")
+        key = (dtype, device)
+        if key not in self._kinematics:
+            self._kinematics[key] = HandKinematics(self).to(dtype=dtype, device=device)
+        return self._kinematics[key]
+
+    def check_theta(self, theta, name: str = "theta") -> np.ndarray:
+        """Joint vector(s) as a float64 array (..., dof); raises InputError on a wrong length or NaN."""
+        array = np.asarray(theta.detach().cpu() if hasattr(theta, "detach") else theta)
+        if not np.issubdtype(array.dtype, np.number) or np.issubdtype(array.dtype, np.complexfloating):
+            raise InputError(f"{name} must be real numbers, got dtype {array.dtype}")
+        array = array.astype(np.float64)
+        if array.ndim == 0 or array.shape[-1] != self.spec.dof:
+            raise InputError(
+                f"{name} must have {self.spec.dof} entries for hand {self.spec.name!r}, got shape {array.shape}"
+            )
+        if not np.isfinite(array).all():
+            raise InputError(f"{name} contains NaN or inf")
+        return array
+
+    def apply_couplings(self, theta):
+        """theta with every coupled joint set from its source (numpy or torch, batched)."""
+        out = theta.clone() if hasattr(theta, "clone") else np.array(theta, dtype=np.float64, copy=True)
+        for c in self.spec.couplings:
+            i, j = self.spec.index(c.follower), self.spec.index(c.source)
+            out[..., i] = c.multiplier * out[..., j] + c.offset
+        return out
+
+    def within_limits(self, theta, tol: float = 1e-9) -> np.ndarray:
+        """Boolean (...) array: every joint within its limits."""
+        array = self.check_theta(theta)
+        return ((array >= self.spec.lower - tol) & (array <= self.spec.upper + tol)).all(-1)
+
+    def link_meshes(self, grasp=None) -> dict:
+        """{link: posed trimesh.Trimesh} for every geometry link of one grasp (or theta)."""
+        import torch
+
+        from nicag.geometry import link_mesh
+
+        grasp = self._single_grasp(grasp)
+        kin = self.kinematics(dtype=torch.float64)
+        with torch.no_grad():
+            poses = kin.link_poses(grasp.theta, wrist=grasp)
+        meshes = {}
+        for link in self.spec.geometry_links:
+            mesh = link_mesh(self.urdf_info.geometry[link])
+            mesh.apply_transform(poses[link].numpy())
+            meshes[link] = mesh
+        return meshes
+
+    def mesh(self, grasp=None):
+        """The posed hand as one trimesh.Trimesh (one grasp; None = the pregrasp at the origin)."""
+        import trimesh
+
+        return trimesh.util.concatenate(list(self.link_meshes(grasp).values()))
+
+    def _single_grasp(self, grasp):
+        import torch
+
+        from nicag.grasp import Grasp
+
+        if grasp is None:
+            grasp = self.spec.pregrasp
+        if not isinstance(grasp, Grasp):
+            grasp = Grasp.identity(torch.as_tensor(self.check_theta(grasp)))
+        grasp = grasp.to(dtype=torch.float64)
+        if grasp.batch_shape not in ((), (1,)):
+            raise InputError(f"a hand mesh is made for one grasp, got a batch of shape {tuple(grasp.batch_shape)}")
+        self.check_theta(grasp.theta, "grasp theta")
+        return grasp[0] if grasp.batch_shape else grasp
+
+
+def load_hand(name_or_spec: "str | HandSpec | Hand") -> Hand:
+    """A Hand from a registered name (see `nicag plugins list`), a HandSpec, or a Hand."""
+    if isinstance(name_or_spec, Hand):
+        return name_or_spec
+    if isinstance(name_or_spec, HandSpec):
+        return Hand(name_or_spec)
+    if isinstance(name_or_spec, (str, Path)) and str(name_or_spec).endswith(".urdf"):
+        return Hand(HandSpec.from_urdf(name_or_spec))
+    if not isinstance(name_or_spec, str):
+        raise HandSpecError(f"load_hand needs a hand name, a HandSpec or a URDF path, got {type(name_or_spec).__name__}")
+    from nicag import plugins
+
+    return Hand(plugins.load(plugins.HANDS, name_or_spec))

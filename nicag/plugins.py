@@ -1,0 +1,188 @@
+"""Plugin registry over Python entry points.
+
+Each group has one constant. Built-in hands and strategies register through this
+project's own entry points, exactly as a third party would. Discovery is lazy:
+entry points are listed on first use and a plugin is imported only when loaded.
+A plugin that fails to import or validate is reported with its name, distribution
+and error; it never stops the others from loading.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Any, Callable
+
+from nicag.errors import DuplicatePluginError, PluginError, UnknownPluginError
+
+HANDS = "nicag.hands"
+STRATEGIES = "nicag.strategies"
+
+
+def _validate_hand(obj: Any, name: str):
+    from nicag.hand import HandSpec
+
+    if isinstance(obj, HandSpec):
+        spec = obj
+    elif callable(obj):
+        spec = obj()
+    else:
+        raise PluginError(f"hand plugin {name!r} must be a zero-argument callable returning a HandSpec")
+    if not isinstance(spec, HandSpec):
+        raise PluginError(f"hand plugin {name!r} returned {type(spec).__name__}, not a nicag.HandSpec")
+    spec.check_against_urdf()
+    return spec
+
+
+def _validate_strategy(obj: Any, name: str):
+    if not isinstance(obj, type):
+        raise PluginError(f"strategy plugin {name!r} must be a class, got {type(obj).__name__}")
+    return obj
+
+
+# group -> validator(obj, name) returning the usable object (for hands: the HandSpec)
+_VALIDATORS: dict[str, Callable[[Any, str], Any]] = {HANDS: _validate_hand, STRATEGIES: _validate_strategy}
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    """One discovered plugin: where it comes from, before it is loaded."""
+
+    group: str
+    name: str
+    value: str  # "module:attribute", or "<registered>" for register()
+    distribution: str
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.value}, from {self.distribution})"
+
+
+@dataclass(frozen=True)
+class PluginReport:
+    """The outcome of loading one plugin."""
+
+    info: PluginInfo
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+_discovered: dict[str, dict[str, list[tuple[PluginInfo, Any]]]] = {}
+_registered: dict[str, dict[str, tuple[PluginInfo, Any]]] = {}
+_loaded: dict[tuple[str, str], Any] = {}
+
+
+def define_group(group: str, validator: Callable[[Any, str], Any]) -> None:
+    """Add a plugin group (used by nicag's own modules for object sets, synthesizers...)."""
+    _VALIDATORS[group] = validator
+
+
+def groups() -> tuple[str, ...]:
+    return tuple(_VALIDATORS)
+
+
+def resolve_group(group: str) -> str:
+    """'hands' or 'nicag.hands' -> 'nicag.hands'; unknown groups raise."""
+    full = group if group.startswith("nicag.") else f"nicag.{group}"
+    if full not in _VALIDATORS:
+        raise UnknownPluginError(f"unknown plugin group {group!r}; groups: {', '.join(sorted(_VALIDATORS))}")
+    return full
+
+
+def refresh() -> None:
+    """Forget discovered entry points and loaded plugins (after installing a package)."""
+    _discovered.clear()
+    _loaded.clear()
+
+
+def _entry_points(group: str) -> dict[str, list[tuple[PluginInfo, Any]]]:
+    if group not in _discovered:
+        found: dict[str, list[tuple[PluginInfo, Any]]] = {}
+        for ep in metadata.entry_points(group=group):
+            dist = ep.dist.name if getattr(ep, "dist", None) is not None else "<unknown>"
+            info = PluginInfo(group, ep.name, ep.value, dist)
+            same = found.setdefault(ep.name, [])
+            if not any(i.value == info.value for i, _ in same):  # one distribution seen twice on sys.path
+                same.append((info, ep))
+        _discovered[group] = found
+    return _discovered[group]
+
+
+def available(group: str) -> list[PluginInfo]:
+    """Every plugin of the group, without importing any of them."""
+    group = resolve_group(group)
+    infos = [info for entries in _entry_points(group).values() for info, _ in entries]
+    infos += [info for info, _ in _registered.get(group, {}).values()]
+    return sorted(infos, key=lambda i: (i.name, i.distribution))
+
+
+def names(group: str) -> list[str]:
+    """Sorted plugin names of a group ('hands' or 'nicag.hands', ...)."""
+    return sorted({info.name for info in available(group)})
+
+
+def register(group: str, name: str, obj: Any, *, replace: bool = False) -> None:
+    """Register a plugin from code (a notebook, a test) instead of an entry point."""
+    group = resolve_group(group)
+    if not replace and (name in _entry_points(group) or name in _registered.get(group, {})):
+        raise DuplicatePluginError(f"a plugin named {name!r} already exists in {group}")
+    _registered.setdefault(group, {})[name] = (PluginInfo(group, name, "<registered>", "<registered>"), obj)
+    _loaded.pop((group, name), None)
+
+
+def unregister(group: str, name: str) -> None:
+    group = resolve_group(group)
+    _registered.get(group, {}).pop(name, None)
+    _loaded.pop((group, name), None)
+
+
+def load(group: str, name: str) -> Any:
+    """Import, validate and return a plugin (for nicag.hands: the HandSpec it makes)."""
+    group = resolve_group(group)
+    key = (group, name)
+    if key in _loaded:
+        return _loaded[key]
+    entries = list(_entry_points(group).get(name, []))
+    if name in _registered.get(group, {}):
+        entries.append(_registered[group][name])
+    if not entries:
+        known = names(group)
+        close = difflib.get_close_matches(name, known, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UnknownPluginError(
+            f"no plugin {name!r} in {group}; available: {', '.join(known) or 'none'}{hint}"
+        )
+    if len(entries) > 1:
+        raise DuplicatePluginError(
+            f"plugin name {name!r} in {group} is claimed by "
+            + " and ".join(info.describe() for info, _ in entries)
+        )
+    info, source = entries[0]
+    try:
+        obj = source.load() if isinstance(source, metadata.EntryPoint) else source
+        usable = _VALIDATORS[group](obj, name)
+    except Exception as exc:
+        raise PluginError(
+            f"plugin {name!r} in {group} (distribution {info.distribution}) failed to load: "
+            f"{type(exc).__name__}: {exc}"
+        ) from exc
+    _loaded[key] = usable
+    return usable
+
+
+def validate(group: str | None = None) -> list[PluginReport]:
+    """Load every plugin (of one group, or all) and report each outcome; never raises."""
+    reports = []
+    for g in [resolve_group(group)] if group else sorted(_VALIDATORS):
+        for name in names(g):
+            infos = [i for i in available(g) if i.name == name]
+            try:
+                load(g, name)
+                reports.append(PluginReport(infos[0]))
+            except PluginError as exc:
+                for info in infos:
+                    reports.append(PluginReport(info, str(exc)))
+    return reports

@@ -1,0 +1,1 @@
+"""Built-in continual-learning strategies, registered under nicag.strategies like any third party's."""
