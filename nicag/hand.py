@@ -82,20 +82,20 @@ class HandSpec:
         bad = [j for j, lo, hi in zip(self.joint_names, self.lower, self.upper) if not lo <= hi]
         if bad:
             raise HandSpecError(f"hand {self.name!r}: lower limit above upper limit for {', '.join(bad)}")
+        set_("couplings", tuple(c if isinstance(c, Coupling) else Coupling(*c) for c in self.couplings))
+        self._check_couplings()
+        lower = np.where(np.isfinite(self.lower), self.lower, 0.0)
+        upper = np.where(np.isfinite(self.upper), self.upper, lower)
         defaults = {
-            "pregrasp": np.clip(0.0, self.lower, self.upper),
-            "closed": None,
+            "pregrasp": self.couple(np.clip(0.0, lower, upper)),
+            "closed": self.couple(lower + 0.7 * (upper - lower)),
             "effort": np.full(n, math.inf),
             "velocity": np.full(n, math.inf),
             "damping": np.zeros(n),
         }
         for key, default in defaults.items():
             value = getattr(self, key)
-            if value is None and default is None:
-                value = self._default_closed()
             set_(key, _array(default if value is None else value, f"hand {self.name!r} {key}", n))
-        set_("couplings", tuple(c if isinstance(c, Coupling) else Coupling(*c) for c in self.couplings))
-        self._check_couplings()
         for key in ("pregrasp", "closed"):
             self._check_configuration(getattr(self, key), key)
         set_("geometry_links", tuple(self.geometry_links))
@@ -104,16 +104,13 @@ class HandSpec:
             raise HandSpecError(f"hand {self.name!r}: surface_points must be at least {SURFACE_CHUNK}")
         set_("metadata", dict(self.metadata))
 
-    def _default_closed(self) -> np.ndarray:
-        lower = np.where(np.isfinite(self.lower), self.lower, 0.0)
-        upper = np.where(np.isfinite(self.upper), self.upper, lower)
-        closed = lower + 0.7 * (upper - lower)
+    def couple(self, theta: np.ndarray) -> np.ndarray:
+        """A copy of theta (..., dof) with every coupled joint set from its source."""
+        out = np.array(theta, dtype=np.float64, copy=True)
         for c in self.couplings:
-            c = c if isinstance(c, Coupling) else Coupling(*c)
-            if c.follower in self.joint_names and c.source in self.joint_names:
-                i, j = self.joint_names.index(c.follower), self.joint_names.index(c.source)
-                closed[i] = c.multiplier * closed[j] + c.offset
-        return np.clip(closed, lower, upper)
+            i, j = self.joint_names.index(c.follower), self.joint_names.index(c.source)
+            out[..., i] = c.multiplier * out[..., j] + c.offset
+        return out
 
     def _check_couplings(self) -> None:
         followers = [c.follower for c in self.couplings]
@@ -270,7 +267,9 @@ class Hand:
 
     def apply_couplings(self, theta):
         """theta with every coupled joint set from its source (numpy or torch, batched)."""
-        out = theta.clone() if hasattr(theta, "clone") else np.array(theta, dtype=np.float64, copy=True)
+        if not hasattr(theta, "clone"):
+            return self.spec.couple(theta)
+        out = theta.clone()
         for c in self.spec.couplings:
             i, j = self.spec.index(c.follower), self.spec.index(c.source)
             out[..., i] = c.multiplier * out[..., j] + c.offset

@@ -18,6 +18,7 @@ from nicag.errors import DuplicatePluginError, PluginError, UnknownPluginError
 
 HANDS = "nicag.hands"
 STRATEGIES = "nicag.strategies"
+OBJECT_SETS = "nicag.object_sets"
 
 
 def _validate_hand(obj: Any, name: str):
@@ -41,8 +42,18 @@ def _validate_strategy(obj: Any, name: str):
     return obj
 
 
+def _validate_object_set(obj: Any, name: str):
+    if not callable(obj):
+        raise PluginError(f"object-set plugin {name!r} must be a callable (a factory taking keyword parameters)")
+    return obj
+
+
 # group -> validator(obj, name) returning the usable object (for hands: the HandSpec)
-_VALIDATORS: dict[str, Callable[[Any, str], Any]] = {HANDS: _validate_hand, STRATEGIES: _validate_strategy}
+_VALIDATORS: dict[str, Callable[[Any, str], Any]] = {
+    HANDS: _validate_hand,
+    STRATEGIES: _validate_strategy,
+    OBJECT_SETS: _validate_object_set,
+}
 
 
 @dataclass(frozen=True)
