@@ -32,3 +32,8 @@ class UnknownPluginError(PluginError, KeyError):
 
 class DuplicatePluginError(PluginError):
     """Two plugins claim the same name in one group."""
+
+
+class ObjectError(InputError):
+    """A mesh cannot be a grasp object (not watertight, no volume, non-finite vertices),
+    or an object or object set of that name does not exist."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from nicag.errors import InputError
@@ -11,7 +12,8 @@ from nicag.errors import InputError
 
 def as_float_tensor(value, name: str, dtype: torch.dtype | None = None, device=None) -> torch.Tensor:
     """Tensor from array-like input; integers and non-finite values are refused by name."""
-    tensor = value if isinstance(value, torch.Tensor) else torch.as_tensor(value)
+    # a copy: specs hold read-only numpy arrays, which torch cannot share
+    tensor = value if isinstance(value, torch.Tensor) else torch.tensor(np.asarray(value))
     if not tensor.is_floating_point():
         if isinstance(value, torch.Tensor):
             raise InputError(f"{name} must be a floating-point tensor, got dtype {tensor.dtype}")
