@@ -8,7 +8,7 @@ from typing import Mapping
 import numpy as np
 
 
-def render_hand_poses(hand, poses: Mapping[str, object], path: str | Path, elev: float = 15.0, azim: float = -60.0) -> Path:
+def render_hand_poses(hand, poses: Mapping[str, object], path: str | Path, elev: float = 20.0, azim: float = -25.0) -> Path:
     """Draw the hand in each named configuration, side by side, into a PNG."""
     import matplotlib
 

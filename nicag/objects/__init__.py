@@ -1,0 +1,90 @@
+"""Grasp objects: watertight meshes in metres, the object sets that make them, and their
+convex parts for simulation.
+
+    from nicag.objects import load_object_set, as_object
+    mugs = [o for o in load_object_set("household") if "mug" in o.name]
+    obj = as_object(trimesh.load("my.stl"), name="mine")
+
+Object sets are plugins in the `nicag.object_sets` group (`nicag.plugins.OBJECT_SETS`):
+built in are `household`, `adversarial` and `folder`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from nicag.errors import InputError, ObjectError, PluginError
+from nicag.objects.convex import convex_parts, default_cache_dir
+from nicag.objects.core import DEFAULT_DENSITY, GraspObject, ObjectSet, as_object
+from nicag.objects.repair import check_watertight, make_watertight
+
+__all__ = [
+    "DEFAULT_DENSITY",
+    "GraspObject",
+    "ObjectSet",
+    "as_object",
+    "check_watertight",
+    "convex_parts",
+    "default_cache_dir",
+    "load_object",
+    "load_object_set",
+    "make_watertight",
+    "object_set_names",
+]
+
+
+def object_set_names() -> list[str]:
+    """Names of the registered object sets."""
+    from nicag import plugins
+
+    return plugins.names(plugins.OBJECT_SETS)
+
+
+def load_object_set(name: str, **params) -> ObjectSet:
+    """The object set registered as `name`, made with keyword `params` (e.g. n=8, seed=1).
+
+    Unknown names raise UnknownPluginError listing the available sets; parameters the
+    set does not take raise InputError.
+    """
+    import inspect
+
+    from nicag import plugins
+
+    factory = plugins.load(plugins.OBJECT_SETS, name)
+    try:
+        inspect.signature(factory).bind(**params)
+    except TypeError as exc:
+        raise InputError(f"object set {name!r} takes {_signature(factory)}: {exc}") from None
+    except ValueError:  # no signature to inspect (a C callable): let the call decide
+        pass
+    objects = factory(**params)
+    if not isinstance(objects, ObjectSet):
+        raise PluginError(f"object-set plugin {name!r} returned {type(objects).__name__}, not a nicag ObjectSet")
+    return objects
+
+
+def load_object(name: str, **params) -> GraspObject:
+    """One object by full name ('household/mug_03') or by mesh file path.
+
+    A name's first part is the object set, made with `params`. A path to an .obj, .stl,
+    .ply or .off file is read like the `folder` set reads it.
+    """
+    path = Path(name)
+    if path.suffix.lower() in {".obj", ".stl", ".ply", ".off", ".glb", ".gltf"} or path.is_file():
+        from nicag.objects.folder import load_mesh_file
+
+        return load_mesh_file(path, **params)
+    set_name, _, short = name.partition("/")
+    if not short:
+        raise ObjectError(f"{name!r} is neither a mesh file nor an object name like 'household/mug_03'")
+    objects = load_object_set(set_name, **params)
+    return objects[name]
+
+
+def _signature(factory) -> str:
+    import inspect
+
+    try:
+        return str(inspect.signature(factory))
+    except (TypeError, ValueError):
+        return "(...)"

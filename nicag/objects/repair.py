@@ -1,0 +1,75 @@
+"""Make meshes watertight when that is safe, and refuse them clearly when it is not.
+
+Penetration depth and volume, inside tests and mass properties all need a closed
+surface. The repairs here only join what is already meant to be joined (coincident
+vertices, duplicate or zero-area faces, flipped triangles) and close holes of three or
+four edges; anything larger is refused, because guessing a surface would change the shape.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from nicag.errors import ObjectError
+
+# below this fraction of its bounding box a mesh has no real volume (a flat sheet)
+MIN_VOLUME_FRACTION = 1e-6
+
+
+def make_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
+    """A watertight, consistently wound, outward-facing copy of `mesh`, or ObjectError.
+
+    Steps: drop textures and normals, merge coincident vertices, remove degenerate and
+    duplicate faces and unused vertices, fill holes of at most four edges, fix winding
+    and orientation. Raises ObjectError naming `name` and the problem if the vertices are
+    not finite, the mesh stays open, its winding is inconsistent, or it encloses no volume.
+    """
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ObjectError(f"{name}: expected a trimesh.Trimesh, got {type(mesh).__name__}")
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    _check_arrays(vertices, faces, name)
+    # geometry only: UV seams would otherwise keep coincident vertices apart
+    repaired = trimesh.Trimesh(vertices=vertices.copy(), faces=faces.copy(), process=False)
+    repaired.merge_vertices(merge_tex=True, merge_norm=True)
+    repaired.update_faces(repaired.nondegenerate_faces())
+    repaired.update_faces(repaired.unique_faces())
+    repaired.remove_unreferenced_vertices()
+    if len(repaired.faces) == 0:
+        raise ObjectError(f"{name}: every face is degenerate (zero area)")
+    if not repaired.is_watertight:
+        trimesh.repair.fill_holes(repaired)  # trimesh closes only 3- and 4-edge holes
+    trimesh.repair.fix_winding(repaired)
+    trimesh.repair.fix_inversion(repaired, multibody=True)
+    return check_watertight(repaired, name)
+
+
+def check_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
+    """Return `mesh` unchanged if it is a usable closed solid; otherwise raise ObjectError."""
+    _check_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces), name)
+    if not mesh.is_watertight:
+        edges = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
+        raise ObjectError(
+            f"{name}: mesh is not watertight ({len(edges)} open edges after repair; "
+            f"holes wider than four edges are not filled)"
+        )
+    if not mesh.is_winding_consistent:
+        raise ObjectError(f"{name}: faces cannot be wound consistently (the surface is non-orientable or self-overlapping)")
+    volume = float(mesh.volume)
+    box = float(np.prod(np.maximum(mesh.extents, 1e-12)))
+    if not np.isfinite(volume) or volume <= MIN_VOLUME_FRACTION * box:
+        raise ObjectError(f"{name}: mesh encloses no volume ({volume:.3g} m^3 in a {box:.3g} m^3 bounding box)")
+    return mesh
+
+
+def _check_arrays(vertices: np.ndarray, faces: np.ndarray, name: str) -> None:
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 4:
+        raise ObjectError(f"{name}: needs at least 4 vertices of 3 coordinates, got shape {vertices.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) < 4:
+        raise ObjectError(f"{name}: needs at least 4 triangles, got faces of shape {faces.shape}")
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise ObjectError(f"{name}: {int(bad.sum())} vertices have NaN or infinite coordinates")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ObjectError(f"{name}: faces index vertices that do not exist")
