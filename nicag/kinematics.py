@@ -62,7 +62,7 @@ class HandKinematics(nn.Module):
             depth[j] = depth[model.parents[j]] + 1
         order = sorted(pin_joints, key=lambda j: (depth[j], j))
         position = {0: 0} | {j: k + 1 for k, j in enumerate(order)}  # slot 0: the fixed root
-        theta_index, parents, rot_place, rot_k, rot_k2, trans_place, trans_axis, revolute = ([] for _ in range(8))
+        theta_index, top_place, top_k, top_k2, top_axis, revolute = ([] for _ in range(6))
         for j in order:
             name = model.names[j]
             if model.joints[j].nq != 1:
@@ -70,45 +70,46 @@ class HandKinematics(nn.Module):
             axis, prismatic = _joint_axis(model.joints[j])
             placement = model.jointPlacements[j]
             rot, k = placement.rotation, _skew(axis)
+            zero = np.zeros((3, 3))
+            # top 3x4 rows of the local transform: placement, Rodrigues terms, prismatic shift
             theta_index.append(spec.index(name))
-            parents.append(position[model.parents[j]])
-            rot_place.append(rot)
-            rot_k.append(np.zeros((3, 3)) if prismatic else rot @ k)
-            rot_k2.append(np.zeros((3, 3)) if prismatic else rot @ k @ k)
-            trans_place.append(placement.translation)
-            trans_axis.append(rot @ axis if prismatic else np.zeros(3))
+            top_place.append(np.hstack([rot, placement.translation[:, None]]))
+            top_k.append(np.hstack([zero if prismatic else rot @ k, np.zeros((3, 1))]))
+            top_k2.append(np.hstack([zero if prismatic else rot @ k @ k, np.zeros((3, 1))]))
+            top_axis.append(np.hstack([zero, (rot @ axis if prismatic else np.zeros(3))[:, None]]))
             revolute.append(not prismatic)
-        levels = []
+        # level slices of the level-ordered joints, and each joint's parent within the level above
+        levels, level_parents = [], []
         for d in sorted({depth[j] for j in order}):
-            members = [position[j] - 1 for j in order if depth[j] == d]
-            levels.append((members[0], members[-1] + 1))
+            members = [j for j in order if depth[j] == d]
+            above = [j for j in order if depth[j] == d - 1]
+            levels.append((position[members[0]] - 1, position[members[-1]]))
+            level_parents.append([above.index(model.parents[j]) if d > 1 else 0 for j in members])
         self._levels = levels
         f64 = torch.float64
         self.register_buffer("theta_index", torch.tensor(theta_index, dtype=torch.long))
-        self.register_buffer("joint_parent", torch.tensor(parents, dtype=torch.long))
-        self.register_buffer("rot_place", torch.tensor(np.array(rot_place), dtype=f64))
-        self.register_buffer("rot_k", torch.tensor(np.array(rot_k), dtype=f64))
-        self.register_buffer("rot_k2", torch.tensor(np.array(rot_k2), dtype=f64))
-        self.register_buffer("trans_place", torch.tensor(np.array(trans_place), dtype=f64))
-        self.register_buffer("trans_axis", torch.tensor(np.array(trans_axis), dtype=f64))
         self.register_buffer("revolute", torch.tensor(revolute, dtype=f64))
+        for name, rows in (("top_place", top_place), ("top_k", top_k), ("top_k2", top_k2), ("top_axis", top_axis)):
+            self.register_buffer(name, torch.tensor(np.array(rows), dtype=f64))
+        for k, parent in enumerate(level_parents):
+            self.register_buffer(f"_level_parent_{k}", torch.tensor(parent, dtype=torch.long))
+        self.register_buffer("bottom_row", torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=f64))
+        self.register_buffer("identity", torch.eye(4, dtype=f64))
 
         # Link frames: each URDF link hangs off one Pinocchio joint at a fixed placement.
         import pinocchio
 
-        links, frame_parent, frame_rot, frame_trans = [], [], [], []
+        links, frame_parent, frame_pose = [], [], []
         for frame in model.frames:
             if frame.type != pinocchio.FrameType.BODY:
                 continue
             links.append(frame.name)
             frame_parent.append(position[frame.parentJoint])
-            frame_rot.append(frame.placement.rotation)
-            frame_trans.append(frame.placement.translation)
+            frame_pose.append(frame.placement.homogeneous)
         self.link_names = tuple(links)
         self._link_index = {name: k for k, name in enumerate(links)}
         self.register_buffer("frame_parent", torch.tensor(frame_parent, dtype=torch.long))
-        self.register_buffer("frame_rot", torch.tensor(np.array(frame_rot), dtype=f64))
-        self.register_buffer("frame_trans", torch.tensor(np.array(frame_trans), dtype=f64))
+        self.register_buffer("frame_pose", torch.tensor(np.array(frame_pose), dtype=f64))
 
         # Surface points, in chunks of SURFACE_CHUNK points that share one link.
         geometry = {link: hand.urdf_info.geometry[link] for link in spec.geometry_links}
@@ -116,9 +117,15 @@ class HandKinematics(nn.Module):
         chunk_link = [self._link_index[link] for link, p in zip(point_links, points) for _ in range(len(p) // SURFACE_CHUNK)]
         self.surface_links = tuple(link for link, p in zip(point_links, points) for _ in range(len(p)))
         self.register_buffer("chunk_link", torch.tensor(chunk_link, dtype=torch.long))
-        self.register_buffer(
-            "chunk_points", torch.tensor(np.concatenate(points).reshape(-1, SURFACE_CHUNK, 3), dtype=f64)
-        )
+        chunk_points = np.concatenate(points).reshape(-1, SURFACE_CHUNK, 3)
+        self.register_buffer("chunk_points", torch.tensor(chunk_points, dtype=f64))
+        # homogeneous copy (x, y, z, 1), so one product applies rotation and translation
+        homogeneous = np.concatenate([chunk_points, np.ones(chunk_points.shape[:2] + (1,))], axis=-1)
+        self.register_buffer("chunk_points_h", torch.tensor(homogeneous, dtype=f64))
+
+    @property
+    def _level_parents(self) -> list[torch.Tensor]:
+        return [getattr(self, f"_level_parent_{k}") for k in range(len(self._levels))]
 
     @property
     def num_surface_points(self) -> int:
@@ -126,9 +133,9 @@ class HandKinematics(nn.Module):
 
     # ---- input checks ---------------------------------------------------------------
     def _check_theta(self, theta) -> torch.Tensor:
-        dtype = self.rot_place.dtype
+        dtype = self.top_place.dtype
         if not isinstance(theta, torch.Tensor):
-            theta = torch.as_tensor(np.asarray(theta, dtype=np.float64), dtype=dtype, device=self.rot_place.device)
+            theta = torch.as_tensor(np.asarray(theta, dtype=np.float64), dtype=dtype, device=self.top_place.device)
         if not theta.is_floating_point():
             raise InputError(f"theta must be a floating-point tensor, got dtype {theta.dtype}")
         if theta.dtype != dtype:
@@ -142,58 +149,53 @@ class HandKinematics(nn.Module):
         return theta
 
     def _wrist(self, wrist, batch: torch.Size):
+        """The wrist as (B, 4, 4), or None."""
         if wrist is None:
             return None
         if isinstance(wrist, Grasp):
-            rot, trans = quat_to_matrix(wrist.q), wrist.t
+            pose = make_transform(quat_to_matrix(wrist.q), wrist.t)
+        elif isinstance(wrist, torch.Tensor) and wrist.shape[-2:] == (4, 4):
+            pose = wrist
         else:
-            if not isinstance(wrist, torch.Tensor) or wrist.shape[-2:] != (4, 4):
-                raise InputError("wrist must be a Grasp or a (..., 4, 4) tensor")
-            rot, trans = wrist[..., :3, :3], wrist[..., :3, 3]
-        if rot.dtype != self.rot_place.dtype:
-            raise InputError(f"wrist has dtype {rot.dtype} but the kinematics runs in {self.rot_place.dtype}")
+            raise InputError("wrist must be a Grasp or a (..., 4, 4) tensor")
+        if pose.dtype != self.top_place.dtype:
+            raise InputError(f"wrist has dtype {pose.dtype} but the kinematics runs in {self.top_place.dtype}")
         try:
-            rot = rot.expand(batch + (3, 3)).reshape(-1, 3, 3)
-            trans = trans.expand(batch + (3,)).reshape(-1, 3)
+            return pose.expand(batch + (4, 4)).reshape(-1, 4, 4)
         except RuntimeError:
-            raise InputError(f"wrist batch shape {tuple(rot.shape[:-2])} does not match theta's {tuple(batch)}") from None
-        return rot, trans
+            raise InputError(f"wrist batch shape {tuple(pose.shape[:-2])} does not match theta's {tuple(batch)}") from None
 
     # ---- the kernel -----------------------------------------------------------------
-    def _frames(self, theta: torch.Tensor, wrist=None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Rotations (B, L, 3, 3) and translations (B, L, 3) of every link, B = flattened batch."""
+    def _frames(self, theta: torch.Tensor, wrist=None) -> torch.Tensor:
+        """(B, L, 4, 4) poses of every link, B = the flattened batch."""
         batch = theta.shape[:-1]
-        q = theta.reshape(-1, self.dof)[:, self.theta_index]  # (B, J) in level order
+        q = theta.reshape(-1, self.dof).index_select(1, self.theta_index)  # (B, J) in level order
         angle = q * self.revolute
         s, c = torch.sin(angle)[..., None, None], torch.cos(angle)[..., None, None]
-        # Rodrigues on the placed axis: R_place (I + s K + (1 - c) K^2)
-        rot_local = self.rot_place + s * self.rot_k + (1 - c) * self.rot_k2
-        trans_local = self.trans_place + q[..., None] * self.trans_axis
+        # Rodrigues on the placed axis, R_place (I + s K + (1 - c) K^2), as the top rows of
+        # a homogeneous transform whose last column is the (prismatic-shifted) placement
+        top = self.top_place + s * self.top_k + (1 - c) * self.top_k2 + q[..., None, None] * self.top_axis
         n = q.shape[0]
+        local = torch.cat([top, self.bottom_row.expand(n, top.shape[1], 1, 4)], dim=-2)  # (B, J, 4, 4)
         root = self._wrist(wrist, batch)
-        if root is None:
-            eye = torch.eye(3, dtype=q.dtype, device=q.device)
-            rots, transes = [eye.expand(n, 1, 3, 3)], [torch.zeros(n, 1, 3, dtype=q.dtype, device=q.device)]
-        else:
-            rots, transes = [root[0][:, None]], [root[1][:, None]]
-        for start, stop in self._levels:
-            known_rot, known_trans = torch.cat(rots, 1), torch.cat(transes, 1)
-            parent = self.joint_parent[start:stop]
-            p_rot, p_trans = known_rot[:, parent], known_trans[:, parent]
-            rots.append(p_rot @ rot_local[:, start:stop])
-            transes.append((p_rot @ trans_local[:, start:stop, :, None])[..., 0] + p_trans)
-        joint_rot, joint_trans = torch.cat(rots, 1), torch.cat(transes, 1)
-        parent_rot, parent_trans = joint_rot[:, self.frame_parent], joint_trans[:, self.frame_parent]
-        link_rot = parent_rot @ self.frame_rot
-        link_trans = (parent_rot @ self.frame_trans[..., None])[..., 0] + parent_trans
-        return link_rot, link_trans
+        levels = []
+        previous = None if root is None else root[:, None]
+        for (start, stop), parent in zip(self._levels, self._level_parents):
+            if previous is None:  # children of a fixed, unmoved root
+                current = local[:, start:stop]
+            else:
+                current = previous.index_select(1, parent) @ local[:, start:stop]
+            levels.append(current)
+            previous = current
+        root_pose = self.identity.expand(n, 1, 4, 4) if root is None else root[:, None]
+        joints = torch.cat([root_pose] + levels, dim=1)  # slot 0: the root
+        return joints.index_select(1, self.frame_parent) @ self.frame_pose
 
     # ---- public API -------------------------------------------------------------------
     def link_poses_tensor(self, theta, wrist=None) -> torch.Tensor:
         """(..., L, 4, 4) poses of the links in `link_names` order."""
         theta = self._check_theta(theta)
-        rot, trans = self._frames(theta, wrist)
-        poses = make_transform(rot, trans)
+        poses = self._frames(theta, wrist)
         return poses.reshape(theta.shape[:-1] + poses.shape[1:])
 
     def link_poses(self, theta, wrist=None) -> dict[str, torch.Tensor]:
@@ -203,14 +205,32 @@ class HandKinematics(nn.Module):
 
     def surface_points(self, grasp) -> torch.Tensor:
         """(..., N, 3) posed surface points: world frame for a Grasp, base frame for theta."""
+        return self.link_poses_and_surface_points(grasp)[1]
+
+    def link_poses_and_surface_points(self, grasp) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both at once, from one kinematics pass: (..., L, 4, 4) and (..., N, 3)."""
         if isinstance(grasp, Grasp):
             theta, wrist = self._check_theta(grasp.theta), grasp
         else:
             theta, wrist = self._check_theta(grasp), None
-        rot, trans = self._frames(theta, wrist)
-        chunk_rot, chunk_trans = rot[:, self.chunk_link], trans[:, self.chunk_link]  # (B, K, 3, 3), (B, K, 3)
-        points = torch.einsum("bkij,kcj->bkci", chunk_rot, self.chunk_points) + chunk_trans[:, :, None]
-        return points.reshape(theta.shape[:-1] + (-1, 3))
+        batch = theta.shape[:-1]
+        poses = self._frames(theta, wrist)
+        points = self._pose_points(poses)
+        return poses.reshape(batch + poses.shape[1:]), points.reshape(batch + points.shape[1:])
+
+    def _pose_points(self, poses: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) points from link poses (B, L, 4, 4).
+
+        One batched product per chunk over the whole batch: the homogeneous chunk points
+        (K, C, 4) times (K, 4, B*3), the chunk's [R | t] for every configuration laid side
+        by side. The result is a strided view, not a copy.
+        """
+        n = poses.shape[0]
+        chunk_rt = poses[:, :, :3].index_select(1, self.chunk_link)  # (B, K, 3, 4)
+        columns = chunk_rt.permute(1, 3, 0, 2).reshape(len(self.chunk_link), 4, n * 3)
+        points = torch.bmm(self.chunk_points_h, columns)  # (K, C, B*3)
+        k, c = points.shape[:2]
+        return points.view(k, c, n, 3).permute(2, 0, 1, 3).reshape(n, k * c, 3)
 
     def forward(self, theta, wrist=None) -> torch.Tensor:
         return self.link_poses_tensor(theta, wrist)
