@@ -37,3 +37,7 @@ class DuplicatePluginError(PluginError):
 class ObjectError(InputError):
     """A mesh cannot be a grasp object (not watertight, no volume, non-finite vertices),
     or an object or object set of that name does not exist."""
+
+
+class CheckpointError(NicagError):
+    """A checkpoint is missing, corrupt, or belongs to another hand."""

@@ -128,6 +128,10 @@ class HandKinematics(nn.Module):
         return [getattr(self, f"_level_parent_{k}") for k in range(len(self._levels))]
 
     @property
+    def dtype(self) -> torch.dtype:
+        return self.top_place.dtype
+
+    @property
     def num_surface_points(self) -> int:
         return self.chunk_points.shape[0] * SURFACE_CHUNK
 

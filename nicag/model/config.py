@@ -1,0 +1,58 @@
+"""Model configurations, registered by name: a small CPU default and the paper-scale one."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from nicag.errors import InputError
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the conditional VAE. DVGG's exact widths are not public; `paper` follows
+    the close relatives: 1024-d PointNet features, 512-wide residual blocks, a 5-d latent
+    (the published generator for the DLR/HIT Hand II)."""
+
+    num_points: int = 1024  # points per object cloud fed to the encoder
+    point_features: int = 256  # width of the PointNet global feature
+    point_hidden: tuple[int, ...] = (64, 128)  # per-point MLP before the max pool
+    hidden: int = 256  # width of the residual MLP blocks
+    blocks: int = 2  # residual blocks in the grasp encoder and in the decoder
+    latent: int = 8
+    translation_scale: float = 0.1  # metres; wrist translations are predicted in these units
+    point_scale: float = 0.1  # metres; clouds are divided by this before encoding
+
+    def __post_init__(self):
+        for field in ("num_points", "point_features", "hidden", "latent"):
+            if int(getattr(self, field)) < 1:
+                raise InputError(f"ModelConfig.{field} must be positive, got {getattr(self, field)}")
+        if self.blocks < 0 or self.translation_scale <= 0 or self.point_scale <= 0:
+            raise InputError("ModelConfig: blocks must be >= 0 and scales positive")
+        object.__setattr__(self, "point_hidden", tuple(int(v) for v in self.point_hidden))
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["point_hidden"] = list(self.point_hidden)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ModelConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"unknown ModelConfig field(s): {', '.join(unknown)}")
+        return cls(**data)
+
+
+MODEL_PRESETS = {
+    "quick": ModelConfig(),
+    "paper": ModelConfig(num_points=2048, point_features=1024, point_hidden=(64, 128, 256), hidden=512, blocks=4, latent=5),
+}
+
+
+def make_model_config(preset: str = "quick", **overrides) -> ModelConfig:
+    """A registered preset, with any field overridden by keyword."""
+    if preset not in MODEL_PRESETS:
+        raise InputError(f"unknown model preset {preset!r}; available: {', '.join(MODEL_PRESETS)}")
+    return dataclasses.replace(MODEL_PRESETS[preset], **overrides)

@@ -1,0 +1,137 @@
+"""The grasp generator: a conditional VAE over wrist pose and joint angles, conditioned on
+the object's point cloud (DVGG's variational generator, without point completion or
+refinement)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from nicag.errors import InputError
+from nicag.grasp import Grasp, as_float_tensor
+from nicag.model.config import ModelConfig
+from nicag.model.layers import PointNetEncoder, residual_mlp
+from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
+
+
+@dataclass
+class ModelOutput:
+    """What one pass gives: the decoded grasp, its rotation matrix, and q(z | P, g)."""
+
+    grasp: Grasp
+    rotation: torch.Tensor  # (B, 3, 3), the decoder's rotation before conversion to q
+    mu: torch.Tensor
+    logvar: torch.Tensor
+
+
+class GraspCVAE(nn.Module):
+    """q(z | P, g) and p(g | P, z) with a standard normal prior.
+
+    The decoder predicts the wrist translation (in units of `translation_scale`), the
+    orientation in the continuous 6-d representation, and the hand's free joints squashed
+    into their limits; coupled joints are filled in from their sources, so every output
+    respects the hand's limits and couplings. The output size comes from the hand spec.
+    """
+
+    def __init__(self, hand, config: ModelConfig | None = None):
+        super().__init__()
+        from nicag.hand import load_hand
+
+        self.hand = load_hand(hand)
+        self.config = config or ModelConfig()
+        spec = self.hand.spec
+        self.hand_name = spec.name
+        free = [spec.index(j) for j in spec.free_joints]
+        self.register_buffer("free_index", torch.tensor(free, dtype=torch.long))
+        self.register_buffer("lower", torch.tensor(np.asarray(spec.lower), dtype=torch.float32))
+        self.register_buffer("upper", torch.tensor(np.asarray(spec.upper), dtype=torch.float32))
+        self._couplings = [(spec.index(c.follower), spec.index(c.source), c.multiplier, c.offset) for c in spec.couplings]
+        cfg = self.config
+        grasp_size = 3 + 6 + len(free)
+        self.point_encoder = PointNetEncoder(cfg.point_hidden, cfg.point_features)
+        self.grasp_encoder = residual_mlp(cfg.point_features + grasp_size, cfg.hidden, cfg.blocks, 2 * cfg.latent)
+        self.decoder = residual_mlp(cfg.point_features + cfg.latent, cfg.hidden, cfg.blocks, grasp_size)
+
+    # ---- input checks ------------------------------------------------------------------
+    def _points(self, points) -> torch.Tensor:
+        points = as_float_tensor(points, "point cloud", dtype=self.lower.dtype, device=self.lower.device)
+        if points.ndim not in (2, 3) or points.shape[-1] != 3:
+            raise InputError(f"point cloud must have shape (N, 3) or (B, N, 3), got {tuple(points.shape)}")
+        return points
+
+    def _features(self, points: torch.Tensor, object_index: torch.Tensor | None) -> torch.Tensor:
+        features = self.point_encoder(points / self.config.point_scale)
+        return features if object_index is None else features.index_select(0, object_index)
+
+    # ---- grasp <-> network vectors ----------------------------------------------------------
+    def grasp_vector(self, grasp: Grasp) -> torch.Tensor:
+        """(B, 9 + free) network encoding of grasps: scaled t, 6-d rotation, joints in [-1, 1]."""
+        if grasp.dof != len(self.lower):
+            raise InputError(f"grasp has {grasp.dof} joints, hand {self.hand_name!r} has {len(self.lower)}")
+        grasp = grasp.to(dtype=self.lower.dtype)
+        theta = grasp.theta.index_select(-1, self.free_index)
+        lo, hi = self.lower[self.free_index], self.upper[self.free_index]
+        scaled = 2 * (theta - lo) / (hi - lo).clamp_min(1e-9) - 1
+        rot6 = matrix_to_rot6d(quat_to_matrix(grasp.q))
+        return torch.cat([grasp.t / self.config.translation_scale, rot6, scaled], dim=-1)
+
+    def _decode_vector(self, raw: torch.Tensor) -> tuple[Grasp, torch.Tensor]:
+        t = raw[..., :3] * self.config.translation_scale
+        rotation = rot6d_to_matrix(raw[..., 3:9])
+        lo, hi = self.lower[self.free_index], self.upper[self.free_index]
+        free = lo + (hi - lo) * torch.sigmoid(raw[..., 9:])
+        theta = self.lower.expand(raw.shape[:-1] + self.lower.shape).clone()
+        theta[..., self.free_index] = free
+        for follower, source, multiplier, offset in self._couplings:
+            theta[..., follower] = (multiplier * theta[..., source] + offset).clamp(self.lower[follower], self.upper[follower])
+        return Grasp(t, matrix_to_quat(rotation), theta), rotation
+
+    # ---- the model ------------------------------------------------------------------------
+    def encode(self, points, grasp: Grasp, object_index=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, logvar) of q(z | P, g), each (B, latent)."""
+        features = self._features(self._points(points), object_index)
+        stats = self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp)], dim=-1))
+        mu, logvar = stats.chunk(2, dim=-1)
+        return mu, logvar.clamp(-12, 8)
+
+    def decode(self, points, z: torch.Tensor, object_index=None) -> ModelOutput:
+        features = self._features(self._points(points), object_index)
+        grasp, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)))
+        zeros = torch.zeros_like(z)
+        return ModelOutput(grasp, rotation, zeros, zeros)
+
+    def forward(self, points, grasp: Grasp, object_index=None, sample: bool | None = None) -> ModelOutput:
+        """Encode (P, g), draw z (the mean unless sampling; sampling by default in training
+        mode), and decode. With object_index, points holds one cloud per object (O, N, 3)
+        and object_index (B,) picks each grasp's cloud, so each cloud is encoded once."""
+        points = self._points(points)
+        features = self._features(points, object_index)
+        stats = self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp)], dim=-1))
+        mu, logvar = stats.chunk(2, dim=-1)
+        logvar = logvar.clamp(-12, 8)
+        sample = self.training if sample is None else sample
+        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp() if sample else mu
+        decoded, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)))
+        return ModelOutput(decoded, rotation, mu, logvar)
+
+    @torch.no_grad()
+    def reconstruct(self, points, grasp: Grasp, object_index=None) -> Grasp:
+        """The grasp decoded from the mean of q(z | P, g)."""
+        return self.forward(points, grasp, object_index, sample=False).grasp
+
+    @torch.no_grad()
+    def generate(self, points, n: int, generator: torch.Generator | None = None) -> Grasp:
+        """n grasps per cloud from the prior: (n,) for one cloud (N, 3), (B, n) for (B, N, 3)."""
+        points = self._points(points)
+        single = points.ndim == 2
+        clouds = points[None] if single else points
+        if int(n) < 1:
+            raise InputError(f"n must be at least 1, got {n}")
+        features = self._features(clouds, None)
+        z = torch.randn(len(clouds), int(n), self.config.latent, generator=generator, dtype=features.dtype)
+        inputs = torch.cat([features[:, None].expand(-1, int(n), -1), z.to(features.device)], dim=-1)
+        grasp, _ = self._decode_vector(self.decoder(inputs))
+        return grasp[0] if single else grasp

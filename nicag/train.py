@@ -1,0 +1,160 @@
+"""Supervised training of the grasp model: minibatches, Adam, the paper's schedule.
+
+IID-Offline, the upper bound of every continual strategy, is this loop on the shuffled
+union of all experiences.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+
+from nicag.errors import InputError
+from nicag.grasp import Grasp
+from nicag.losses import LossWeights, model_loss
+
+
+@dataclass
+class SampleSet:
+    """(point cloud, grasp) pairs: one cloud per object, and each grasp's object index."""
+
+    points: torch.Tensor  # (O, N, 3)
+    object_index: torch.Tensor  # (M,) long
+    grasps: Grasp  # (M,)
+
+    def __post_init__(self):
+        if self.points.ndim != 3 or self.points.shape[-1] != 3:
+            raise InputError(f"SampleSet points must be (objects, N, 3), got {tuple(self.points.shape)}")
+        if self.object_index.shape != self.grasps.batch_shape:
+            raise InputError("SampleSet needs one object index per grasp")
+        if len(self.object_index) and int(self.object_index.max()) >= len(self.points):
+            raise InputError("SampleSet object index out of range")
+
+    def __len__(self) -> int:
+        return len(self.object_index)
+
+    def subset(self, index: torch.Tensor) -> "SampleSet":
+        """The samples at `index`, with only the clouds they use."""
+        used, remapped = torch.unique(self.object_index[index], return_inverse=True)
+        return SampleSet(self.points[used], remapped, self.grasps[index])
+
+    def batches(self, batch_size: int, generator: torch.Generator | None = None, shuffle: bool = True):
+        order = torch.randperm(len(self), generator=generator) if shuffle else torch.arange(len(self))
+        for start in range(0, len(self), batch_size):
+            yield self.subset(order[start:start + batch_size])
+
+    @staticmethod
+    def concat(sets: list["SampleSet"]) -> "SampleSet":
+        offsets, total = [], 0
+        for s in sets:
+            offsets.append(total)
+            total += len(s.points)
+        return SampleSet(
+            torch.cat([s.points for s in sets]),
+            torch.cat([s.object_index + o for s, o in zip(sets, offsets)]),
+            Grasp.cat([s.grasps for s in sets]),
+        )
+
+
+@dataclass
+class TrainConfig:
+    """The paper: 150 epochs, batch 512, lr 0.002 divided by 10 on a validation plateau."""
+
+    epochs: int = 150
+    batch_size: int = 512
+    lr: float = 2e-3
+    lr_factor: float = 0.1
+    plateau_patience: int = 5
+    min_lr: float = 2e-6
+    early_stop_patience: int = 15  # epochs without a better validation loss
+    seed: int = 0
+    weights: LossWeights = field(default_factory=LossWeights)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+TRAIN_PRESETS = {
+    "quick": TrainConfig(epochs=30, plateau_patience=3, early_stop_patience=8),
+    "paper": TrainConfig(),
+}
+
+
+@torch.no_grad()
+def evaluate_loss(model, kinematics, samples: SampleSet, weights: LossWeights = LossWeights(), batch_size: int = 1024):
+    """Per-sample loss terms of `samples` under the model (z = mean of q), as one LossTerms."""
+    from nicag.losses import LossTerms
+
+    was_training = model.training
+    model.eval()
+    parts = [model_loss(model, kinematics, b.points, b.grasps, b.object_index, weights, sample=False)
+             for b in samples.batches(batch_size, shuffle=False)]
+    model.train(was_training)
+    return LossTerms(*(torch.cat([getattr(p, name) for p in parts]) for name in
+                       ("total", "vertices", "joints", "translation", "rotation", "kl")))
+
+
+def train_model(model, train: SampleSet, val: SampleSet | None = None, config: TrainConfig | None = None,
+                log_path: str | Path | None = None, progress: bool = True, description: str = "train") -> list[dict]:
+    """Train in place; return one record per epoch (also appended to `log_path` as JSON lines).
+
+    The best weights by validation loss (training loss without a validation set) are
+    restored at the end.
+    """
+    from tqdm.auto import tqdm
+
+    config = config or TrainConfig()
+    if len(train) == 0:
+        raise InputError("cannot train on an empty sample set")
+    kinematics = model.hand.kinematics(dtype=torch.float32)
+    generator = torch.Generator().manual_seed(config.seed)
+    torch.manual_seed(config.seed)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
+    best, best_state, stale, history = math.inf, None, 0, []
+    log = open(log_path, "a") if log_path else None
+    bar = tqdm(range(config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True)
+    try:
+        for epoch in bar:
+            model.train()
+            start, total, seen = time.perf_counter(), 0.0, 0
+            for batch in train.batches(config.batch_size, generator):
+                loss = model_loss(model, kinematics, batch.points, batch.grasps, batch.object_index, config.weights)
+                optimizer.zero_grad(set_to_none=True)
+                loss.total.mean().backward()
+                optimizer.step()
+                total += float(loss.total.detach().sum())
+                seen += len(batch)
+            record = {"epoch": epoch + 1, "train_loss": total / seen, "lr": optimizer.param_groups[0]["lr"]}
+            monitored = record["train_loss"]
+            if val is not None and len(val):
+                terms = evaluate_loss(model, kinematics, val, config.weights)
+                record.update({f"val_{k}": v for k, v in terms.mean().items()})
+                monitored = record["val_total"]
+            record["seconds"] = time.perf_counter() - start
+            scheduler.step(monitored)
+            history.append(record)
+            if log:
+                log.write(json.dumps(record) + "\n")
+                log.flush()
+            bar.set_postfix(loss=f"{monitored:.3f}", lr=f"{record['lr']:.0e}")
+            if monitored < best - 1e-9:
+                best, best_state, stale = monitored, copy.deepcopy(model.state_dict()), 0
+            else:
+                stale += 1
+                if stale >= config.early_stop_patience:
+                    break
+    finally:
+        if log:
+            log.close()
+        bar.close()
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return history

@@ -1,0 +1,126 @@
+"""The grasp model and its loss, on small real fixtures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+import nicag
+from nicag.errors import CheckpointError, InputError
+from nicag.losses import LossWeights, grasp_loss, learnability, model_loss
+from nicag.model import GraspCVAE, load_checkpoint, make_model_config, save_checkpoint
+from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, random_quaternions
+from nicag.train import SampleSet, TrainConfig, evaluate_loss, train_model
+
+TINY = make_model_config(point_features=32, point_hidden=(16,), hidden=32, blocks=1, latent=4)
+
+
+def random_grasps(hand, n, seed=0, dtype=torch.float32):
+    rng = np.random.default_rng(seed)
+    theta = hand.spec.couple(rng.uniform(hand.spec.lower, hand.spec.upper, (n, hand.spec.dof)))
+    q = random_quaternions(n, torch.Generator().manual_seed(seed), dtype=torch.float64)
+    t = torch.tensor(rng.normal(scale=0.08, size=(n, 3)))
+    return nicag.Grasp(t, q, torch.tensor(theta)).to(dtype=dtype)
+
+
+def cloud(n=256, seed=0):
+    points, _ = trimesh.sample.sample_surface(trimesh.creation.cylinder(radius=0.04, height=0.15), n, seed=seed)
+    return torch.tensor(points, dtype=torch.float32)
+
+
+def test_loss_is_zero_for_a_perfect_reconstruction_and_grows_with_each_error(dlr):
+    kin = dlr.kinematics(dtype=torch.float64)
+    target = random_grasps(dlr, 8, dtype=torch.float64)
+    exact = grasp_loss(kin, target, target)
+    assert float(exact.total.abs().max()) < 1e-12
+    moved_t = nicag.Grasp(target.t + 0.01, target.q, target.theta)
+    turn = matrix_to_quat(axis_angle_to_matrix(torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64), torch.tensor(0.2, dtype=torch.float64)) @ nicag.rotations.quat_to_matrix(target.q))
+    turned = nicag.Grasp(target.t, turn, target.theta)
+    bent = nicag.Grasp(target.t, target.q, torch.tensor(dlr.spec.couple(np.clip(target.theta.numpy() + 0.1, dlr.spec.lower, dlr.spec.upper))))
+    for wrong, grown in ((moved_t, ("translation", "vertices")), (turned, ("rotation", "vertices")), (bent, ("joints", "vertices"))):
+        small = grasp_loss(kin, wrong, target)
+        for term in grown:
+            assert float(getattr(small, term).min()) > 0, term
+        worse = nicag.Grasp(target.t + 2 * (wrong.t - target.t), wrong.q, wrong.theta) if wrong is moved_t else None
+        if worse is not None:
+            assert (grasp_loss(kin, worse, target).total > small.total).all()
+    mu, logvar = torch.zeros(8, 4, dtype=torch.float64), torch.zeros(8, 4, dtype=torch.float64)
+    assert float(grasp_loss(kin, target, target, mu, logvar).kl.abs().max()) < 1e-12
+    assert (grasp_loss(kin, target, target, mu + 1, logvar).kl > 0).all()
+    assert torch.allclose(learnability(exact.total), torch.ones(8, dtype=torch.float64))
+
+
+def test_gradients_reach_every_parameter(dlr):
+    model = GraspCVAE(dlr, TINY)
+    kin = dlr.kinematics(dtype=torch.float32)
+    grasps = random_grasps(dlr, 6)
+    loss = model_loss(model, kin, cloud()[None].expand(2, -1, -1), grasps, torch.tensor([0, 1] * 3))
+    loss.total.mean().backward()
+    missing = [name for name, p in model.named_parameters() if p.grad is None or float(p.grad.abs().sum()) == 0]
+    assert not missing
+
+
+def test_model_overfits_a_tiny_experience(dlr):
+    torch.manual_seed(0)
+    model = GraspCVAE(dlr, TINY)
+    samples = SampleSet(cloud()[None], torch.zeros(16, dtype=torch.long), random_grasps(dlr, 16, seed=1))
+    kin = dlr.kinematics(dtype=torch.float32)
+    before = float(evaluate_loss(model, kin, samples).total.mean())
+    history = train_model(model, samples, config=TrainConfig(epochs=250, batch_size=16, early_stop_patience=250),
+                          progress=False)
+    after = float(evaluate_loss(model, kin, samples).total.mean())
+    assert after < 0.1 * before, (before, after)
+    assert len(history) == 250 and history[-1]["train_loss"] < history[0]["train_loss"]
+
+
+def test_generate_respects_limits_couplings_and_seed(dlr):
+    model = GraspCVAE(dlr, TINY).eval()
+    grasps = model.generate(cloud(), 20, generator=torch.Generator().manual_seed(3))
+    assert grasps.batch_shape == (20,)
+    assert dlr.within_limits(grasps.theta.double()).all()
+    assert torch.allclose(grasps.theta, dlr.apply_couplings(grasps.theta))
+    again = model.generate(cloud(), 20, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(grasps.theta, again.theta)
+    batch = model.generate(torch.stack([cloud(), cloud(seed=1)]), 5)
+    assert batch.batch_shape == (2, 5)
+    assert torch.allclose(batch.q.norm(dim=-1), torch.ones(2, 5))
+
+
+def test_output_size_follows_the_hand():
+    gripper = nicag.load_hand("test_gripper")
+    model = GraspCVAE(gripper, TINY)
+    assert model.generate(cloud(), 3).theta.shape == (3, 6)
+    assert len(model.free_index) == 5
+
+
+def test_bad_point_clouds_are_refused(dlr):
+    model = GraspCVAE(dlr, TINY)
+    bad = cloud().clone()
+    bad[3, 1] = float("nan")
+    with pytest.raises(InputError, match="point cloud contains NaN"):
+        model.generate(bad, 2)
+    with pytest.raises(InputError, match=r"shape \(N, 3\)"):
+        model.generate(torch.zeros(10, 2), 2)
+    with pytest.raises(InputError, match="19 joints"):
+        model.encode(cloud()[None], nicag.Grasp(torch.zeros(1, 3), torch.tensor([[1.0, 0, 0, 0]]), torch.zeros(1, 19)))
+
+
+def test_checkpoint_round_trip_and_refusals(dlr, tmp_path):
+    model = GraspCVAE(dlr, TINY).eval()
+    path = save_checkpoint(model, tmp_path / "model.pt", extra={"epochs": 3})
+    loaded = load_checkpoint(path)
+    assert loaded.config == TINY and loaded.checkpoint_extra == {"epochs": 3}
+    g = torch.Generator()
+    assert torch.equal(model.generate(cloud(), 4, generator=g.manual_seed(1)).t,
+                       loaded.generate(cloud(), 4, generator=g.manual_seed(1)).t)
+    assert load_checkpoint(tmp_path).config == TINY  # a run folder holding model.pt
+    with pytest.raises(CheckpointError, match="trained for hand 'dlr_hit2', not 'test_gripper'"):
+        load_checkpoint(path, hand="test_gripper")
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="broken.pt is corrupt"):
+        load_checkpoint(broken)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
