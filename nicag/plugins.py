@@ -19,6 +19,7 @@ from nicag.errors import DuplicatePluginError, PluginError, UnknownPluginError
 HANDS = "nicag.hands"
 STRATEGIES = "nicag.strategies"
 OBJECT_SETS = "nicag.object_sets"
+SYNTHESIZERS = "nicag.synthesizers"
 
 
 def _validate_hand(obj: Any, name: str):
@@ -48,11 +49,18 @@ def _validate_object_set(obj: Any, name: str):
     return obj
 
 
+def _validate_synthesizer(obj: Any, name: str):
+    if not callable(obj):
+        raise PluginError(f"synthesizer plugin {name!r} must be a class or factory taking (hand, config)")
+    return obj
+
+
 # group -> validator(obj, name) returning the usable object (for hands: the HandSpec)
 _VALIDATORS: dict[str, Callable[[Any, str], Any]] = {
     HANDS: _validate_hand,
     STRATEGIES: _validate_strategy,
     OBJECT_SETS: _validate_object_set,
+    SYNTHESIZERS: _validate_synthesizer,
 }
 
 
