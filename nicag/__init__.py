@@ -18,7 +18,10 @@ _LAZY = {
     "Grasp": "nicag.grasp",
     "HandKinematics": "nicag.kinematics",
 }
-_SUBMODULES = ("plugins", "rotations", "errors", "urdf", "geometry", "kinematics", "hand", "grasp", "plotting")
+_SUBMODULES = (
+    "plugins", "rotations", "errors", "urdf", "geometry", "kinematics", "hand", "grasp", "plotting", "io",
+    "objects", "contact", "sim", "data", "model", "losses", "train",
+)
 
 __all__ = sorted(_LAZY) + ["__version__"]
 

@@ -38,7 +38,7 @@ def test_tutorial_code_runs(page, tmp_path, monkeypatch):
 def _public_names() -> list[tuple[str, str]]:
     names = []
     for module_info in pkgutil.walk_packages(nicag.__path__, "nicag."):
-        if ".cli" in module_info.name:
+        if ".cli" in module_info.name or any(part.startswith("_") for part in module_info.name.split(".")):
             continue
         module = importlib.import_module(module_info.name)
         for name, obj in vars(module).items():

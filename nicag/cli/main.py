@@ -9,13 +9,13 @@ from nicag.errors import NicagError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from nicag.cli import hands, plugins
+    from nicag.cli import hands, objects, plugins
 
     parser = argparse.ArgumentParser(prog="nicag", description="Continual learning of anthropomorphic grasping.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (hands, plugins):
+    for module in (hands, objects, plugins):
         module.add_parser(sub)
     return parser
 
@@ -40,6 +40,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("nicag: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

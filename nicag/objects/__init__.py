@@ -64,21 +64,26 @@ def load_object_set(name: str, **params) -> ObjectSet:
 
 
 def load_object(name: str, **params) -> GraspObject:
-    """One object by full name ('household/mug_03') or by mesh file path.
+    """One object by full name ('household/mug_03'), by mesh file path, or from a folder.
 
-    A name's first part is the object set, made with `params`. A path to an .obj, .stl,
-    .ply or .off file is read like the `folder` set reads it.
+    A name's first part is the object set, made with `params`. With `path=DIR` in
+    `params` the object is looked up in `folder(DIR, ...)` by full or short name. A
+    path to an .obj, .stl, .ply or .off file is read like the `folder` set reads it.
     """
-    path = Path(name)
-    if path.suffix.lower() in {".obj", ".stl", ".ply", ".off", ".glb", ".gltf"} or path.is_file():
-        from nicag.objects.folder import load_mesh_file
+    from nicag.objects.folder import MESH_SUFFIXES, load_mesh_file
 
+    if "path" in params:
+        return load_object_set("folder", **params)[name]
+    path = Path(name)
+    if path.suffix.lower() in MESH_SUFFIXES or path.is_file():
         return load_mesh_file(path, **params)
     set_name, _, short = name.partition("/")
     if not short:
-        raise ObjectError(f"{name!r} is neither a mesh file nor an object name like 'household/mug_03'")
-    objects = load_object_set(set_name, **params)
-    return objects[name]
+        raise ObjectError(
+            f"{name!r} is neither a mesh file nor an object name like 'household/mug_03'; "
+            f"object sets: {', '.join(object_set_names())}"
+        )
+    return load_object_set(set_name, **params)[name]
 
 
 def _signature(factory) -> str:

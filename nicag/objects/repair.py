@@ -49,11 +49,13 @@ def check_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     """Return `mesh` unchanged if it is a usable closed solid; otherwise raise ObjectError."""
     _check_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces), name)
     if not mesh.is_watertight:
-        edges = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
-        raise ObjectError(
-            f"{name}: mesh is not watertight ({len(edges)} open edges after repair; "
-            f"holes wider than four edges are not filled)"
-        )
+        _, uses = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+        problems = []
+        if (uses == 1).any():
+            problems.append(f"{int((uses == 1).sum())} open edges (holes wider than four edges are not filled)")
+        if (uses > 2).any():
+            problems.append(f"{int((uses > 2).sum())} edges shared by more than two faces")
+        raise ObjectError(f"{name}: mesh is not watertight after repair: {'; '.join(problems) or 'open surface'}")
     if not mesh.is_winding_consistent:
         raise ObjectError(f"{name}: faces cannot be wound consistently (the surface is non-orientable or self-overlapping)")
     volume = float(mesh.volume)

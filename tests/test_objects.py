@@ -1,0 +1,357 @@
+"""Objects: procedural sets, folders of meshes, watertight repair, convex parts and the CLI."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from nicag.errors import InputError, NicagError, ObjectError, UnknownPluginError
+from nicag.objects import (
+    DEFAULT_DENSITY,
+    GraspObject,
+    ObjectSet,
+    as_object,
+    convex_parts,
+    load_object,
+    load_object_set,
+    make_watertight,
+    object_set_names,
+)
+from nicag.objects.folder import AUTO_METRE_LIMIT
+
+# CoACD settings small enough for a test (about a second for a mug)
+FAST_COACD = dict(resolution=300, mcts_iterations=20, threshold=0.08, max_parts=-1)
+
+
+@pytest.fixture(scope="module")
+def household_set():
+    return load_object_set("household")
+
+
+@pytest.fixture(scope="module")
+def adversarial_set():
+    return load_object_set("adversarial")
+
+
+def _centred(obj: GraspObject) -> bool:
+    return np.abs(obj.mesh.center_mass).max() < 1e-9
+
+
+# ---------------------------------------------------------------- procedural sets
+
+
+def test_builtin_object_sets_are_registered():
+    assert {"household", "adversarial", "folder"} <= set(object_set_names())
+
+
+def test_household_objects_are_watertight_sized_and_centred(household_set):
+    assert len(household_set) == 27
+    kinds = set()
+    for obj in household_set:
+        assert re.fullmatch(r"household/[a-z]+_\d\d", obj.name)
+        kinds.add(obj.params["kind"])
+        assert obj.mesh.is_watertight and obj.mesh.is_winding_consistent, obj.name
+        assert obj.volume > 0, obj.name
+        assert 0.04 <= obj.extents.min() and obj.extents.max() <= 0.25, (obj.name, obj.extents)
+        assert _centred(obj), obj.name
+        assert obj.mass == pytest.approx(obj.volume * DEFAULT_DENSITY)
+    assert kinds == {"box", "cylinder", "sphere", "ellipsoid", "capsule", "cone", "bottle", "mug", "bowl"}
+
+
+def test_household_is_reproducible_per_seed_and_stable_as_it_grows(household_set):
+    again = load_object_set("household", seed=0)
+    other = load_object_set("household", seed=1)
+    longer = load_object_set("household", n=30)
+    assert longer.names()[:27] == household_set.names()
+    for k, obj in enumerate(household_set):
+        assert np.array_equal(obj.mesh.vertices, again[k].mesh.vertices), obj.name
+        assert np.array_equal(obj.mesh.vertices, longer[k].mesh.vertices), obj.name
+        assert not np.allclose(obj.extents, other[k].extents), obj.name
+
+
+def test_mugs_are_hollow_with_a_handle(household_set):
+    mug = household_set["mug_00"]
+    assert mug is household_set["household/mug_00"]
+    # the cavity and the handle's hole leave far less than the hull's volume
+    assert mug.volume < 0.6 * mug.mesh.convex_hull.volume
+    assert mug.mesh.euler_number == 0  # one hole through it: a genus-1 surface
+
+
+def test_adversarial_grid_is_watertight_sized_and_graded(adversarial_set):
+    assert len(adversarial_set) == 25
+    fill = np.zeros((5, 5))
+    for obj in adversarial_set:
+        c, d = obj.params["complexity"], obj.params["difficulty"]
+        assert obj.name == f"adversarial/c{c}_d{d}"
+        assert obj.mesh.is_watertight and obj.volume > 0, obj.name
+        assert 0.05 - 1e-9 <= obj.extents.max() <= 0.15 + 1e-9, (obj.name, obj.extents)
+        assert _centred(obj), obj.name
+        fill[c, d] = obj.volume / obj.mesh.convex_hull.volume
+    # more complex shapes are less convex, on average over the difficulty grades
+    means = fill.mean(axis=1)
+    assert means[0] > means[2] > means[4]
+
+
+def test_adversarial_is_reproducible_per_seed(adversarial_set):
+    again = load_object_set("adversarial", n=25, seed=0)
+    other = load_object_set("adversarial", seed=7)
+    for k in (0, 12, 24):
+        assert np.array_equal(adversarial_set[k].mesh.vertices, again[k].mesh.vertices)
+        assert not np.allclose(adversarial_set[k].mesh.vertices, other[k].mesh.vertices)
+    more = load_object_set("adversarial", n=27, complexity_levels=5, difficulty_levels=5)
+    assert more.names()[25:] == ["adversarial/c0_d0_v1", "adversarial/c0_d1_v1"]
+
+
+def test_object_set_indexing_and_errors(household_set):
+    assert isinstance(household_set, ObjectSet)
+    assert household_set[-1].name == household_set.names()[-1]
+    assert "mug_01" in household_set and "teapot_00" not in household_set
+    with pytest.raises(ObjectError, match="mug_0"):
+        household_set["mugg_01"]
+    with pytest.raises(IndexError):
+        household_set[27]
+
+
+def test_unknown_object_set_lists_the_available_ones():
+    with pytest.raises(UnknownPluginError) as info:
+        load_object_set("househld")
+    message = str(info.value)
+    assert "household" in message and "adversarial" in message and "folder" in message
+
+
+def test_bad_set_parameters_are_input_errors():
+    with pytest.raises(InputError, match="household"):
+        load_object_set("household", colour="red")
+    with pytest.raises(InputError, match="n must"):
+        load_object_set("adversarial", n=0)
+
+
+# ---------------------------------------------------------------- GraspObject, repair
+
+
+def test_as_object_accepts_meshes_and_objects():
+    mesh = trimesh.creation.box((0.05, 0.06, 0.07))
+    mesh.apply_translation((0.1, 0.0, 0.0))
+    kept = as_object(mesh, name="brick")
+    assert kept.name == "brick" and np.allclose(kept.mesh.vertices, mesh.vertices)
+    centred = as_object(mesh, name="brick", center=True)
+    assert _centred(centred) and np.allclose(centred.origin, (0.1, 0, 0))
+    assert np.allclose(centred.mesh.vertices + centred.origin, mesh.vertices)
+    assert as_object(centred) is centred
+    assert np.allclose(centred.extents, (0.05, 0.06, 0.07))
+    assert as_object(centred, density=1000).mass == pytest.approx(2 * centred.mass)
+    with pytest.raises(InputError):
+        as_object("box.stl")
+
+
+def test_small_hole_is_repaired():
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    holed = trimesh.Trimesh(box.vertices, box.faces[1:], process=False)
+    assert not holed.is_watertight
+    repaired = make_watertight(holed, "holed_box")
+    assert repaired.is_watertight and repaired.volume == pytest.approx(box.volume)
+
+
+def test_seams_and_inverted_faces_are_repaired():
+    sphere = trimesh.creation.icosphere(2, radius=0.03)
+    split = trimesh.Trimesh(sphere.vertices[sphere.faces].reshape(-1, 3),
+                            np.arange(3 * len(sphere.faces)).reshape(-1, 3)[:, ::-1], process=False)
+    repaired = make_watertight(split, "seamed")
+    assert repaired.is_watertight and repaired.volume == pytest.approx(sphere.volume)
+
+
+def test_large_hole_is_refused_with_the_name():
+    can = trimesh.creation.cylinder(0.03, 0.1, sections=32)
+    open_can = trimesh.Trimesh(can.vertices, can.faces[can.face_normals[:, 2] < 0.99], process=False)
+    with pytest.raises(ObjectError, match="open_can.*not watertight"):
+        make_watertight(open_can, "open_can")
+    with pytest.raises(InputError, match="open_can"):
+        GraspObject("open_can", open_can)
+
+
+def test_nan_vertices_are_refused():
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    vertices = box.vertices.copy()
+    vertices[3] = np.nan
+    with pytest.raises(InputError, match="nan_box.*NaN"):
+        as_object(trimesh.Trimesh(vertices, box.faces, process=False), name="nan_box")
+
+
+# ---------------------------------------------------------------- folder set
+
+
+def _box(x, y, z):
+    return trimesh.creation.box((x, y, z))
+
+
+@pytest.fixture
+def mesh_folder(tmp_path):
+    root = tmp_path / "meshes"
+    root.mkdir()
+    _box(0.05, 0.06, 0.08).export(root / "brick.obj")
+    can = trimesh.creation.cylinder(30.0, 100.0, sections=32)  # millimetres
+    can.export(root / "can_mm.stl")
+    (root / "egad").mkdir()
+    trimesh.creation.icosphere(2, radius=40.0).export(root / "egad" / "A0.obj")
+    # the published YCB layout: one folder per object, meshes of several qualities
+    cracker = root / "003_cracker_box"
+    (cracker / "google_16k").mkdir(parents=True)
+    (cracker / "poisson").mkdir()
+    _box(0.06, 0.16, 0.21).export(cracker / "google_16k" / "textured.obj")
+    _box(0.06, 0.16, 0.22).export(cracker / "poisson" / "textured.ply")
+    (cracker / "google_16k" / "texture_map.png").write_bytes(b"not a mesh")
+    sugar = root / "004_sugar_box" / "poisson"
+    sugar.mkdir(parents=True)
+    _box(0.04, 0.09, 0.175).export(sugar / "textured.ply")
+    return root
+
+
+def test_folder_reads_files_and_the_ycb_layout(mesh_folder):
+    objects = load_object_set("folder", path=mesh_folder)
+    assert objects.name == "meshes"
+    assert objects.names() == [
+        "meshes/003_cracker_box", "meshes/004_sugar_box", "meshes/brick", "meshes/can_mm", "meshes/egad/A0",
+    ]
+    cracker = objects["003_cracker_box"]
+    assert cracker.source.endswith(os.path.join("google_16k", "textured.obj"))  # the best of the two
+    assert np.allclose(sorted(cracker.extents), (0.06, 0.16, 0.21))
+    assert np.allclose(sorted(objects["004_sugar_box"].extents), (0.04, 0.09, 0.175))
+    for obj in objects:
+        assert obj.mesh.is_watertight and _centred(obj), obj.name
+    # one object by file, by name in a folder, or by set and name
+    assert load_object(str(mesh_folder / "brick.obj")).name == "brick"
+    assert load_object("003_cracker_box", path=mesh_folder).name == "meshes/003_cracker_box"
+    assert load_object("household/cone_01").params["kind"] == "cone"
+    with pytest.raises(ObjectError, match="object sets: .*household"):
+        load_object("teapot")
+
+
+def test_folder_rescaling_rules(mesh_folder):
+    auto = load_object_set("folder", path=mesh_folder)
+    assert auto["brick"].scale == 1.0  # metres: longest side 0.08 <= AUTO_METRE_LIMIT
+    can = auto["can_mm"]
+    assert 100.0 > AUTO_METRE_LIMIT and can.scale == 0.001
+    assert can.extents.max() == pytest.approx(0.1)
+    fixed = load_object_set("folder", path=mesh_folder, scale=0.5)
+    assert fixed["brick"].extents.max() == pytest.approx(0.04)
+    fit = load_object_set("folder", path=mesh_folder, scale="fit", size=0.12, pattern="egad/*.obj")
+    assert fit.names() == ["meshes/egad/A0"]
+    assert fit[0].extents.max() == pytest.approx(0.12)
+    with pytest.raises(InputError, match="scale"):
+        load_object_set("folder", path=mesh_folder, scale="huge")
+
+
+def test_folder_repairs_or_refuses_open_meshes(tmp_path):
+    box = _box(0.05, 0.05, 0.05)
+    trimesh.Trimesh(box.vertices, box.faces[1:], process=False).export(tmp_path / "chipped.stl")
+    can = trimesh.creation.cylinder(0.03, 0.1, sections=32)
+    trimesh.Trimesh(can.vertices, can.faces[can.face_normals[:, 2] < 0.99], process=False).export(tmp_path / "open.stl")
+    objects = load_object_set("folder", path=tmp_path)
+    assert objects["chipped"].mesh.is_watertight
+    with pytest.raises(ObjectError, match=r"open\.stl"):
+        objects["open"]
+    with pytest.raises(ObjectError, match="not a directory"):
+        load_object_set("folder", path=tmp_path / "missing")
+
+
+# ---------------------------------------------------------------- convex parts and cache
+
+
+def test_convex_box_is_one_part_without_decomposing(tmp_path):
+    box = as_object(_box(0.05, 0.06, 0.07), name="box")
+    parts = box.convex_parts(cache_dir=tmp_path)
+    assert len(parts) == 1 and parts[0].volume == pytest.approx(box.volume)
+    assert list(tmp_path.iterdir()) == []  # CoACD never ran, nothing was cached
+
+
+@pytest.fixture(scope="module")
+def mug_parts(tmp_path_factory, household_set):
+    cache = tmp_path_factory.mktemp("convex")
+    mug = household_set["mug_00"]
+    return mug, cache, convex_parts(mug, cache_dir=cache, **FAST_COACD)
+
+
+def test_mug_decomposes_into_parts_that_cover_it(mug_parts):
+    mug, _, parts = mug_parts
+    assert len(parts) > 2
+    assert all(part.is_convex and part.is_watertight for part in parts)
+    union = trimesh.boolean.union(parts, engine="manifold")
+    assert 0.95 * mug.volume < union.volume < 1.5 * mug.volume
+    assert union.volume < 0.7 * mug.mesh.convex_hull.volume
+
+
+def test_second_call_reads_the_cache(mug_parts):
+    mug, cache, parts = mug_parts
+    (cached,) = cache.glob("*.npz")
+    stamp = cached.stat().st_mtime_ns
+    again = convex_parts(mug.mesh, cache_dir=cache, **FAST_COACD)
+    assert cached.stat().st_mtime_ns == stamp
+    assert len(again) == len(parts)
+    assert all(np.allclose(a.vertices, b.vertices) for a, b in zip(again, parts))
+    other = convex_parts(mug.mesh, cache_dir=cache, **{**FAST_COACD, "max_parts": 4})
+    assert len(other) <= 4 and len(list(cache.glob("*.npz"))) == 2  # other options, other key
+
+
+def test_corrupt_cache_is_recomputed(mug_parts, tmp_path):
+    mug, cache, parts = mug_parts
+    for cached in cache.glob("*.npz"):  # same keys, garbage contents
+        (tmp_path / cached.name).write_bytes(b"PK\x03\x04 truncated")
+    again = convex_parts(mug.mesh, cache_dir=tmp_path, **FAST_COACD)
+    assert len(again) == len(parts)
+    readable = []
+    for cached in tmp_path.glob("*.npz"):
+        try:
+            with np.load(cached) as data:
+                readable.append(int(data["count"]))
+        except Exception:
+            pass
+    assert readable == [len(parts)]  # the one asked for was rewritten
+
+
+def test_environment_chooses_the_default_cache(monkeypatch, tmp_path):
+    from nicag.objects import default_cache_dir
+
+    monkeypatch.setenv("NICAG_CACHE", str(tmp_path))
+    assert default_cache_dir() == tmp_path / "convex"
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def _cli(*args, cwd):
+    env = {**os.environ, "NICAG_CACHE": str(cwd)}
+    return subprocess.run([sys.executable, "-m", "nicag.cli.main", "objects", *args],
+                          capture_output=True, text=True, cwd=cwd, env=env, timeout=120)
+
+
+def test_cli_list_and_show(tmp_path, mesh_folder):
+    sets = _cli("list", cwd=tmp_path)
+    assert sets.returncode == 0, sets.stderr
+    assert "household" in sets.stdout and "adversarial" in sets.stdout
+    listing = _cli("list", "household", "-n", "3", cwd=tmp_path)
+    assert listing.returncode == 0, listing.stderr
+    assert "household/sphere_00" in listing.stdout and "yes" in listing.stdout
+    folder = _cli("list", "--path", str(mesh_folder), cwd=tmp_path)
+    assert folder.returncode == 0 and "meshes/003_cracker_box" in folder.stdout
+    png = tmp_path / "mug.png"
+    shown = _cli("show", "household/mug_00", "--render", str(png), cwd=tmp_path)
+    assert shown.returncode == 0, shown.stderr
+    assert "mass" in shown.stdout and "watertight yes" in shown.stdout
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_bad_name_exits_1_without_traceback(tmp_path):
+    for args in (("show", "household/teapot_00"), ("list", "kitchen"), ("show", "nowhere")):
+        result = _cli(*args, cwd=tmp_path)
+        assert result.returncode == 1, args
+        assert "Traceback" not in result.stderr and result.stderr.startswith("nicag: error:"), result.stderr
+
+
+def test_errors_are_nicag_errors():
+    assert issubclass(ObjectError, NicagError) and issubclass(ObjectError, ValueError)
