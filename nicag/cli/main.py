@@ -9,13 +9,13 @@ from nicag.errors import NicagError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from nicag.cli import hands, objects, plugins
+    from nicag.cli import hands, model, objects, plugins
 
     parser = argparse.ArgumentParser(prog="nicag", description="Continual learning of anthropomorphic grasping.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (hands, objects, plugins):
+    for module in (hands, objects, model, plugins):
         module.add_parser(sub)
     return parser
 

@@ -1,0 +1,34 @@
+"""`nicag train` (IID-Offline on a dataset) and `nicag generate` (grasps for a mesh)."""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    gen = sub.add_parser("generate", help="generate grasps for a mesh with a trained model")
+    gen.add_argument("--checkpoint", required=True, help="a checkpoint file or a run folder holding model.pt")
+    gen.add_argument("--object", required=True, help="a mesh file (.obj, .stl, .ply, .off) or an object name")
+    gen.add_argument("-n", type=int, default=20, help="grasps to generate (default 20)")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta)")
+    gen.add_argument("--render", metavar="PNG", help="also draw the grasps on the object")
+    gen.set_defaults(run=run_generate)
+
+
+def run_generate(args) -> int:
+    from nicag.errors import InputError
+    from nicag.model.checkpoint import load_checkpoint
+    from nicag.model.generate import generate_grasps, save_grasps
+    from nicag.objects import load_object
+
+    if args.n < 1:
+        raise InputError(f"-n must be at least 1, got {args.n}")
+    model = load_checkpoint(args.checkpoint)
+    obj = load_object(args.object)
+    grasps = generate_grasps(model, obj, n=args.n, seed=args.seed)
+    path = save_grasps(args.out, grasps, model.hand, object=str(args.object), seed=args.seed)
+    print(f"wrote {len(grasps)} grasps for {obj.name} to {path}")
+    if args.render:
+        from nicag.sim.render import render_grasps
+
+        print(f"wrote {render_grasps(model.hand, obj, grasps, args.render)}")
+    return 0

@@ -1,0 +1,41 @@
+"""Grasps for any mesh from a trained model, in the mesh's own frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nicag.grasp import Grasp
+
+
+def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None) -> Grasp:
+    """n grasps for a mesh (trimesh.Trimesh, GraspObject, or a mesh file path).
+
+    The model works in an object frame centred at the centre of mass, as its training
+    objects are; the cloud is sampled there and the grasps are moved back into the
+    frame of the mesh as given. Seeded: the same seed gives the same grasps.
+    """
+    from nicag.objects import as_object, load_object
+
+    obj = load_object(str(mesh)) if isinstance(mesh, (str, Path)) else as_object(mesh)
+    centre = np.asarray(obj.mesh.center_mass, dtype=np.float64)
+    points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
+    model.eval()
+    grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed))
+    return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
+
+
+def save_grasps(path: str | Path, grasps: Grasp, hand, **metadata) -> Path:
+    """Write grasps as .npz (t, q, theta, joint_names, hand, plus metadata) atomically."""
+    from nicag.io import atomic_path
+
+    arrays = {"t": grasps.t.detach().cpu().numpy(), "q": grasps.q.detach().cpu().numpy(),
+              "theta": grasps.theta.detach().cpu().numpy(),
+              "joint_names": np.array(hand.spec.joint_names), "hand": np.array(hand.spec.name)}
+    arrays.update({k: np.asarray(v) for k, v in metadata.items()})
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    return Path(path)
