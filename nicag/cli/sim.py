@@ -1,0 +1,149 @@
+"""`nicag sim eval`: judge grasps of a hand on an object in MuJoCo."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from nicag.errors import InputError
+
+RENDER_LIMIT = 16  # pictures in a --render grid; each is simulated again to draw it
+
+
+def add_parser(sub) -> None:
+    """Register `nicag sim` and its actions on an argparse subparsers object."""
+    parser = sub.add_parser("sim", help="grasp simulation (the paper's success test)")
+    actions = parser.add_subparsers(dest="action", metavar="ACTION")
+    actions.required = True
+    evaluate = actions.add_parser("eval", help="simulate grasps on an object and print the success rate")
+    evaluate.add_argument("--hand", default="dlr_hit2", help="a registered hand name or a URDF path (default dlr_hit2)")
+    evaluate.add_argument("--object", required=True, metavar="PATH",
+                          help="a mesh file (.obj .stl .ply .off) or an object name like household/mug_03")
+    evaluate.add_argument("--grasps", required=True, metavar="FILE",
+                          help=".npz with t (N,3), q (N,4) w-x-y-z, theta (N,dof), or one array 'grasps' "
+                               "(N, 7+dof); or a .npy (N, 7+dof)")
+    evaluate.add_argument("--mesh-frame", action="store_true",
+                          help="grasps are in the mesh file's own frame (default: the object's, centred "
+                               "at its centre of mass, as nicag.objects loads it)")
+    evaluate.add_argument("--render", metavar="PNG",
+                          help=f"also draw the final state of the first {RENDER_LIMIT} grasps into this PNG")
+    evaluate.add_argument("--out", metavar="JSON", help="write the per-grasp results here")
+    evaluate.add_argument("--friction", type=float, help="sliding friction (default 0.9)")
+    evaluate.add_argument("--mass", type=float, help="object mass in kg (default: the object's own)")
+    evaluate.add_argument("--hull", action="store_true", help="collide the object as one convex hull (faster, coarse)")
+    evaluate.add_argument("--quiet", action="store_true", help="print only the summary")
+    evaluate.set_defaults(run=run_eval)
+
+
+def load_grasps(path, dof: int, hand_name: str | None = None):
+    """A nicag.Grasp (N,) from an .npz or .npy file; InputError naming the file otherwise.
+
+    A file that records its hand (`hand`, as `nicag generate` writes) must match hand_name.
+    """
+    import numpy as np
+
+    from nicag.grasp import Grasp
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"grasp file {path} does not exist")
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises ValueError, OSError, zipfile errors ...
+        raise InputError(f"grasp file {path}: not a .npy or .npz file of plain arrays ({type(exc).__name__})") from None
+    try:
+        if isinstance(loaded, np.ndarray):
+            arrays = {"grasps": loaded}
+        else:
+            with loaded:
+                arrays = {key: loaded[key] for key in loaded.files}
+    except Exception as exc:
+        raise InputError(f"grasp file {path}: cannot read its arrays ({type(exc).__name__}: {exc})") from None
+    recorded = str(arrays["hand"]) if "hand" in arrays and np.asarray(arrays["hand"]).ndim == 0 else None
+    if hand_name and recorded and recorded != hand_name:
+        raise InputError(f"grasp file {path} holds grasps of hand {recorded!r}, not {hand_name!r}")
+    try:
+        if {"t", "q", "theta"} <= set(arrays):
+            t, q, theta = (np.asarray(arrays[k], dtype=np.float64) for k in ("t", "q", "theta"))
+            if t.ndim == 1:
+                t, q, theta = t[None], q[None], theta[None]
+            if theta.shape[-1] != dof:
+                raise InputError(f"theta has {theta.shape[-1]} columns but the hand has {dof} joints")
+            grasps = Grasp(t, q, theta)
+        elif "grasps" in arrays:
+            table = np.asarray(arrays["grasps"], dtype=np.float64)
+            grasps = Grasp.from_array(table[None] if table.ndim == 1 else table, dof)
+        else:
+            raise InputError(f"needs arrays t, q and theta, or one array 'grasps'; found {', '.join(arrays) or 'none'}")
+    except InputError as exc:
+        raise InputError(f"grasp file {path}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"grasp file {path}: arrays are not numeric ({exc})") from None
+    if len(grasps.batch_shape) != 1:
+        raise InputError(f"grasp file {path}: expected N grasps in rows, got batch shape {tuple(grasps.batch_shape)}")
+    return grasps
+
+
+def load_sim_object(spec: str, mesh_frame: bool):
+    """The object named by `--object`: a nicag GraspObject (centred) or, in the mesh
+    file's own frame, the file's mesh."""
+    from nicag.objects import as_object, load_object
+
+    if not mesh_frame:
+        return load_object(spec)
+    import trimesh
+
+    path = Path(spec)
+    if not path.is_file():
+        raise InputError(f"--mesh-frame needs a mesh file; {spec} is not a file")
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:
+        raise InputError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"mesh file {path} holds no triangle mesh")
+    return as_object(mesh, name=path.stem, center=False)
+
+
+def run_eval(args) -> int:
+    """`nicag sim eval`: print one line per grasp and the success rate."""
+    from nicag.hand import load_hand
+    from nicag.io import write_text_atomic
+    from nicag.sim import SimConfig, success_rate
+    from nicag.sim.simulator import GraspSimulator
+
+    hand = load_hand(args.hand)
+    grasps = load_grasps(args.grasps, hand.spec.dof, hand.spec.name)
+    obj = load_sim_object(args.object, args.mesh_frame)
+    changes = {"collision": "hull" if args.hull else "parts"}
+    if args.friction is not None:
+        changes["friction"] = args.friction
+    if args.mass is not None:
+        changes["object_mass"] = args.mass
+    config = SimConfig(**changes)
+    simulator = GraspSimulator(hand, obj, config)
+    results = simulator.evaluate(grasps, progress=len(grasps) > 20 and not args.quiet)
+    if not args.quiet:
+        print(f"{'grasp':>6}  {'result':<22}{'moved (mm)':>11}{'contacts':>9}{'overlap (mm)':>13}  links touching")
+        for k, r in enumerate(results):
+            verdict = "held" if r.success else r.reason
+            links = ", ".join(r.touching_links)
+            print(f"{k:>6}  {verdict:<22}{r.object_displacement * 1000:>11.1f}{r.contacts:>9}"
+                  f"{r.initial_penetration * 1000:>13.1f}  {links}")
+    held = sum(r.success for r in results)
+    wall = sum(r.wall_time for r in results)
+    print(f"success rate {success_rate(results):.3f} ({held}/{len(results)}) on {getattr(obj, 'name', args.object)} "
+          f"with {hand.spec.name}; {wall:.2f} s simulating")
+    if args.out:
+        payload = {"hand": hand.spec.name, "object": str(args.object), "grasps": str(args.grasps),
+                   "success_rate": success_rate(results), "results": [r.to_dict() for r in results]}
+        write_text_atomic(args.out, json.dumps(payload, indent=1) + "\n")
+        print(f"wrote {args.out}")
+    if args.render:
+        from nicag.sim.render import render_grasps
+
+        shown = grasps[:RENDER_LIMIT]
+        path = render_grasps(hand, obj, shown, args.render, simulate=True, config=config)
+        note = f" (the first {RENDER_LIMIT} grasps)" if len(grasps) > RENDER_LIMIT else ""
+        print(f"wrote {path}{note}")
+    return 0

@@ -1,0 +1,50 @@
+"""Grasp simulation in MuJoCo: the paper's success test, and pictures of grasps.
+
+`GraspSimulator(hand, obj).evaluate(grasps)` -> list of `GraspResult`;
+`render_grasps(hand, obj, grasps, path)` draws them. docs/simulation.md has the protocol.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+# MuJoCo picks its OpenGL backend when it is first imported. Without a display, and
+# unless the user chose one (egl on a GPU machine), use osmesa: it renders on any CPU.
+if "mujoco" not in sys.modules and sys.platform.startswith("linux"):
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+_LAZY = {
+    "SimConfig": "nicag.sim.config",
+    "GraspResult": "nicag.sim.result",
+    "success_rate": "nicag.sim.result",
+    "REASONS": "nicag.sim.result",
+    "NO_CONTACT": "nicag.sim.result",
+    "INITIAL_PENETRATION": "nicag.sim.result",
+    "DROPPED": "nicag.sim.result",
+    "SLIPPED": "nicag.sim.result",
+    "UNSTABLE": "nicag.sim.result",
+    "GraspSimulator": "nicag.sim.simulator",
+    "GraspScene": "nicag.sim.scene",
+    "build_scene": "nicag.sim.scene",
+    "approach_direction": "nicag.sim.protocol",
+    "RenderError": "nicag.sim.render",
+    "render_grasps": "nicag.sim.render",
+    "render_scene": "nicag.sim.render",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'nicag.sim' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
