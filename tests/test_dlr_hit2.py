@@ -59,3 +59,15 @@ def test_geometry_stays_inside_the_published_palm_extent(dlr):
     assert (lo >= np.array([-38, -62, -12]) - 1e-6).all() and (hi <= np.array([87, 65, 132]) + 1e-6).all()
     open_hand = dlr.mesh(dlr.spec.pregrasp)
     assert open_hand.bounds[1, 2] * 1000 == pytest.approx(117.78 + 55 + 25 + 26.6, abs=1.5)
+
+
+def test_closed_configuration_does_not_self_penetrate(dlr):
+    import trimesh
+
+    manager = trimesh.collision.CollisionManager()
+    for name, mesh in dlr.link_meshes(dlr.spec.closed).items():
+        manager.add_object(name, mesh)
+    _, pairs = manager.in_collision_internal(return_names=True)
+    finger = lambda link: link.split("_")[0]  # noqa: E731
+    across = [p for p in pairs if finger(p[0]) != finger(p[1]) and "palm" not in p]
+    assert not across

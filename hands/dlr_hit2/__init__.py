@@ -15,8 +15,9 @@ def _open() -> list[float]:
 
 
 def _closed() -> list[float]:
-    """A power grasp: thumb abducted toward the palm, fingers curled, J3 = J2."""
-    per_finger = {"thumb": (0.2, 0.9, 0.8), "index": (0.0, 1.2, 0.9), "middle": (0.0, 1.2, 0.9),
+    """A power grasp of the empty hand: fingers curled, the thumb abducted and bent over
+    them without touching them (J3 = J2)."""
+    per_finger = {"thumb": (0.26, 0.3, 0.9), "index": (0.0, 1.2, 0.9), "middle": (0.0, 1.2, 0.9),
                   "ring": (0.0, 1.2, 0.9), "little": (0.0, 1.2, 0.9)}
     theta = []
     for finger in FINGERS:
