@@ -42,3 +42,33 @@ def render_hand_poses(hand, poses: Mapping[str, object], path: str | Path, elev:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return Path(path)
+
+
+def plot_training_curves(history: list[dict], path: str | Path, title: str = "training") -> Path:
+    """Training and validation loss per epoch (log scale), with the learning rate, into a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from nicag.io import atomic_path
+
+    epochs = [r["epoch"] for r in history]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.plot(epochs, [r["train_loss"] for r in history], label="train")
+    if history and "val_total" in history[0]:
+        ax.plot(epochs, [r["val_total"] for r in history], label="validation")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss")
+    ax.set_title(title)
+    lr = ax.twinx()
+    lr.plot(epochs, [r["lr"] for r in history], color="grey", linestyle=":", label="learning rate")
+    lr.set_yscale("log")
+    lr.set_ylabel("learning rate")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)

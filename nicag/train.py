@@ -100,12 +100,31 @@ def evaluate_loss(model, kinematics, samples: SampleSet, weights: LossWeights = 
                        ("total", "vertices", "joints", "translation", "rotation", "kl")))
 
 
+def _save_state(path: Path, **state) -> None:
+    from nicag.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def _load_state(path: Path) -> dict:
+    from nicag.errors import CheckpointError
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"training state {path} is corrupt ({type(exc).__name__}: {exc}); delete it to start over") from None
+
+
 def train_model(model, train: SampleSet, val: SampleSet | None = None, config: TrainConfig | None = None,
-                log_path: str | Path | None = None, progress: bool = True, description: str = "train") -> list[dict]:
+                log_path: str | Path | None = None, progress: bool = True, description: str = "train",
+                resume_path: str | Path | None = None) -> list[dict]:
     """Train in place; return one record per epoch (also appended to `log_path` as JSON lines).
 
     The best weights by validation loss (training loss without a validation set) are
-    restored at the end.
+    restored at the end. With `resume_path`, the whole training state is written there
+    after every epoch, and a run that finds it continues from it: a killed run loses at
+    most the epoch it was in.
     """
     from tqdm.auto import tqdm
 
@@ -118,11 +137,24 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
-    best, best_state, stale, history = math.inf, None, 0, []
+    best, best_state, stale, history, first = math.inf, None, 0, [], 0
+    resume_path = Path(resume_path) if resume_path else None
+    if resume_path is not None and resume_path.exists():
+        state = _load_state(resume_path)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])  # the VAE's sampling noise
+        best, best_state, stale, history = state["best"], state["best_state"], state["stale"], state["history"]
+        first = len(history)
     log = open(log_path, "a") if log_path else None
-    bar = tqdm(range(config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(range(first, config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True,
+               initial=first, total=config.epochs)
     try:
         for epoch in bar:
+            if stale >= config.early_stop_patience:
+                break
             model.train()
             start, total, seen = time.perf_counter(), 0.0, 0
             for batch in train.batches(config.batch_size, generator):
@@ -149,8 +181,11 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
                 best, best_state, stale = monitored, copy.deepcopy(model.state_dict()), 0
             else:
                 stale += 1
-                if stale >= config.early_stop_patience:
-                    break
+            if resume_path is not None:
+                _save_state(resume_path, model=model.state_dict(), optimizer=optimizer.state_dict(),
+                            scheduler=scheduler.state_dict(), generator=generator.get_state(),
+                            torch_rng=torch.get_rng_state(), best=best,
+                            best_state=best_state, stale=stale, history=history)
     finally:
         if log:
             log.close()

@@ -124,3 +124,24 @@ def test_checkpoint_round_trip_and_refusals(dlr, tmp_path):
         load_checkpoint(broken)
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path):
+    samples = SampleSet(cloud()[None], torch.zeros(24, dtype=torch.long), random_grasps(dlr, 24, seed=4))
+    config = TrainConfig(epochs=6, batch_size=8, early_stop_patience=100)
+    torch.manual_seed(5)
+    straight = GraspCVAE(dlr, TINY)
+    start = {k: v.clone() for k, v in straight.state_dict().items()}
+    full = train_model(straight, samples, samples, config, progress=False)
+
+    resumed = GraspCVAE(dlr, TINY)
+    resumed.load_state_dict(start)
+    state = tmp_path / "state.pt"
+    train_model(resumed, samples, samples, TrainConfig(epochs=3, batch_size=8, early_stop_patience=100),
+                progress=False, resume_path=state)  # "killed" after 3 epochs
+    again = GraspCVAE(dlr, TINY)
+    again.load_state_dict(start)
+    history = train_model(again, samples, samples, config, progress=False, resume_path=state)
+    assert [round(r["train_loss"], 6) for r in history] == [round(r["train_loss"], 6) for r in full]
+    for key, value in straight.state_dict().items():
+        assert torch.allclose(value, again.state_dict()[key], atol=1e-6), key

@@ -4,6 +4,13 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
+    train = sub.add_parser("train", help="train the grasp model IID-Offline on a dataset (resumable)")
+    train.add_argument("--data", required=True, help="a dataset folder made by `nicag data make`")
+    train.add_argument("--out", required=True, help="run folder: model.pt, log.jsonl, loss.png, summary.json")
+    train.add_argument("--preset", choices=("quick", "paper"), default="quick")
+    train.add_argument("--epochs", type=int, help="override the preset's epoch count")
+    train.add_argument("--seed", type=int, default=0)
+    train.set_defaults(run=run_train)
     gen = sub.add_parser("generate", help="generate grasps for a mesh with a trained model")
     gen.add_argument("--checkpoint", required=True, help="a checkpoint file or a run folder holding model.pt")
     gen.add_argument("--object", required=True, help="a mesh file (.obj, .stl, .ply, .off) or an object name")
@@ -12,6 +19,16 @@ def add_parser(sub) -> None:
     gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta)")
     gen.add_argument("--render", metavar="PNG", help="also draw the grasps on the object")
     gen.set_defaults(run=run_generate)
+
+
+def run_train(args) -> int:
+    from nicag.offline import train_offline
+
+    summary = train_offline(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed)
+    print(f"IID-Offline on {summary['train_samples']} training samples, {summary['epochs_run']} epochs: "
+          f"mean test loss {summary['test_loss']:.4f} over {len(summary['test_loss_per_experience'])} experiences")
+    print(f"wrote {args.out}/model.pt, log.jsonl, loss.png, summary.json")
+    return 0
 
 
 def run_generate(args) -> int:

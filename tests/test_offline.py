@@ -1,0 +1,51 @@
+"""IID-Offline through `nicag train` on a small imported dataset."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import torch
+import trimesh
+
+from nicag.data.importer import import_grasps
+from nicag.evaluate import random_wrist_grasps
+from nicag.model import load_checkpoint
+from nicag.objects import as_object
+
+
+def small_dataset(hand, path):
+    for k, mesh in enumerate((trimesh.creation.cylinder(radius=0.035, height=0.12),
+                              trimesh.creation.box(extents=(0.05, 0.07, 0.1)))):
+        obj = as_object(mesh, name=f"shape_{k}", center=True)
+        g = random_wrist_grasps(hand, obj, 30, seed=k)
+        import_grasps(path, hand, obj, g.t.numpy(), g.q.numpy(), g.theta.numpy(), points=256)
+    return path
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "nicag.cli.main", *args], capture_output=True, text=True)
+
+
+def test_train_cli_writes_a_run_and_is_idempotent(dlr, tmp_path):
+    data = small_dataset(dlr, tmp_path / "data")
+    out = tmp_path / "run"
+    done = run("train", "--data", str(data), "--out", str(out), "--epochs", "3")
+    assert done.returncode == 0, done.stderr
+    for name in ("model.pt", "log.jsonl", "loss.png", "summary.json"):
+        assert (out / name).exists(), name
+    assert not (out / "state.pt").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["epochs_run"] == 3 and set(summary["test_loss_per_experience"]) == {"shape_0", "shape_1"}
+    assert len((out / "log.jsonl").read_text().splitlines()) == 3
+    model = load_checkpoint(out)
+    assert model.config.num_points == 256 and len(model.checkpoint_extra["history"]) == 3
+    again = run("train", "--data", str(data), "--out", str(out), "--epochs", "3")
+    assert again.returncode == 0 and len((out / "log.jsonl").read_text().splitlines()) == 3
+
+
+def test_train_cli_refuses_a_missing_dataset(tmp_path):
+    bad = run("train", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "run"))
+    assert bad.returncode == 1 and "nothing" in bad.stderr and "Traceback" not in bad.stderr
