@@ -1,0 +1,83 @@
+"""Grasp quality of a trained model, as the paper measures it: 20 generated grasps per
+object, simulated with the success protocol and measured for penetration, on seen objects
+(the dataset's, household) and unseen ones (adversarial), side by side with the dataset's
+own grasps and with random wrist poses around each object.
+
+    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20]
+
+DATA is a dataset folder (`nicag data make`), RUN a run folder of `nicag train` on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
+from nicag.model import load_checkpoint
+from nicag.model.generate import generate_grasps
+
+PAPER = {"seen": (62.0, 0.64), "unseen": (73.0, 0.56)}  # IID-Offline, SR % and depth cm: YCB, EGAD!
+
+
+def rows_for(model, hand, objects, n, seed, dataset_grasps=None):
+    rows = {"generated": [], "random wrist": []}
+    if dataset_grasps is not None:
+        rows["dataset (test split)"] = []
+    for k, obj in enumerate(objects):
+        rows["generated"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k),
+                                                 sim_config=SIM_CONFIG))
+        rows["random wrist"].append(evaluate_grasps(hand, obj, random_wrist_grasps(hand, obj, n, seed=seed + k),
+                                                    sim_config=SIM_CONFIG))
+        if dataset_grasps is not None:
+            g = dataset_grasps[k]
+            rows["dataset (test split)"].append(evaluate_grasps(hand, obj, g[: n], sim_config=SIM_CONFIG))
+    return {name: summarize(q) for name, q in rows.items()}
+
+
+SIM_CONFIG = None
+
+
+def main() -> None:
+    global SIM_CONFIG
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--run", required=True)
+    parser.add_argument("--unseen", type=int, default=8, help="adversarial objects to test on")
+    parser.add_argument("-n", type=int, default=20, help="grasps per object (the paper: 20)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    from nicag.data.storage import open_dataset
+    from nicag.objects import load_object_set
+
+    start = time.perf_counter()
+    dataset = open_dataset(args.data)
+    SIM_CONFIG = dataset.sim_config()
+    model = load_checkpoint(args.run)
+    hand = model.hand
+    experiences = [dataset.experience(name) for name in dataset.order]
+    seen = [e.object() for e in experiences]
+    tests = [e.grasps_of("test") for e in experiences]
+    unseen = list(load_object_set("adversarial", n=args.unseen, seed=args.seed + 1))
+    results = {
+        "seen": rows_for(model, hand, seen, args.n, args.seed, tests),
+        "unseen": rows_for(model, hand, unseen, args.n, args.seed),
+    }
+    print(f"model {args.run} on {len(seen)} seen (dataset) and {len(unseen)} unseen (adversarial) objects, "
+          f"{args.n} grasps each")
+    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'depth cm':>10}{'volume cm3':>12}")
+    for split, rows in results.items():
+        for name, row in rows.items():
+            print(f"{split:<8}{name:<22}{100 * row['success_rate']:>8.1f}{row['penetration_depth_cm']:>10.2f}"
+                  f"{row['penetration_volume_cm3']:>12.2f}")
+        sr, depth = PAPER[split]
+        print(f"{split:<8}{'paper IID-Offline':<22}{sr:>8.1f}{depth:>10.2f}{'':>12}")
+    print(f"({time.perf_counter() - start:.0f} s)")
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(1)
+    main()
