@@ -124,6 +124,18 @@ def _palm() -> str:
     return _link("palm", _inertial(PALM_MASS, PALM_COM, diag) + body)
 
 
+def _phalanx_along_x(name: str, mass: float, radius: float, length: float) -> str:
+    """A link whose body is a cylinder from its origin along +x (turned from z onto x)."""
+    side, _, axial = _cylinder_inertia(mass, radius, length)
+    return _link(
+        name,
+        _inertial(mass, (length / 2, 0, 0), (axial, side, side))
+        + _visual_and_collision(
+            (length / 2, 0, 0), (0, math.pi / 2, 0), f'<cylinder radius="{radius:.6g}" length="{length:.6g}"/>'
+        ),
+    )
+
+
 def _finger(finger: str) -> str:
     xyz, rpy = BASES[finger]
     half_pi = math.pi / 2
@@ -136,29 +148,9 @@ def _finger(finger: str) -> str:
         _inertial(m, (0, 0, 0), (i, i, i))
         + _visual_and_collision((0, 0, 0), (0, 0, 0), f'<sphere radius="{KNUCKLE_RADIUS:.6g}"/>'),
     )
-    # J1 child: proximal phalanx along local +x (a cylinder turned from z onto x).
-    m = MASSES["proximal"]
-    izz_side = _cylinder_inertia(m, PROXIMAL_RADIUS, PROXIMAL_LENGTH)
-    text += _link(
-        f"{finger}_proximal",
-        _inertial(m, (PROXIMAL_LENGTH / 2, 0, 0), (izz_side[2], izz_side[0], izz_side[1]))
-        + _visual_and_collision(
-            (PROXIMAL_LENGTH / 2, 0, 0),
-            (0, half_pi, 0),
-            f'<cylinder radius="{PROXIMAL_RADIUS:.6g}" length="{PROXIMAL_LENGTH:.6g}"/>',
-        ),
-    )
-    m = MASSES["middle"]
-    izz_side = _cylinder_inertia(m, MIDDLE_RADIUS, MIDDLE_LENGTH)
-    text += _link(
-        f"{finger}_middle",
-        _inertial(m, (MIDDLE_LENGTH / 2, 0, 0), (izz_side[2], izz_side[0], izz_side[1]))
-        + _visual_and_collision(
-            (MIDDLE_LENGTH / 2, 0, 0),
-            (0, half_pi, 0),
-            f'<cylinder radius="{MIDDLE_RADIUS:.6g}" length="{MIDDLE_LENGTH:.6g}"/>',
-        ),
-    )
+    # J1 and J2 children: proximal and middle phalanges along local +x
+    text += _phalanx_along_x(f"{finger}_proximal", MASSES["proximal"], PROXIMAL_RADIUS, PROXIMAL_LENGTH)
+    text += _phalanx_along_x(f"{finger}_middle", MASSES["middle"], MIDDLE_RADIUS, MIDDLE_LENGTH)
     # J3 child: distal phalanx along local +y, a cylinder capped by a sphere (the pad).
     m = MASSES["distal"]
     shaft = DISTAL_REACH - DISTAL_RADIUS
