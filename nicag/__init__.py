@@ -6,7 +6,7 @@ and the CLI's help stay fast.
 
 from __future__ import annotations
 
-import importlib
+from nicag._lazy import lazy_attributes
 
 __version__ = "0.1.0"
 
@@ -24,17 +24,4 @@ _SUBMODULES = (
 )
 
 __all__ = sorted(_LAZY) + ["__version__"]
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    if name in _SUBMODULES:
-        return importlib.import_module(f"nicag.{name}")
-    raise AttributeError(f"module 'nicag' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY) | set(_SUBMODULES))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals(), _SUBMODULES)

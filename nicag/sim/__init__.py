@@ -6,9 +6,10 @@
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
+
+from nicag._lazy import lazy_attributes
 
 # MuJoCo picks its OpenGL backend when it is first imported. Without a display, and
 # unless the user chose one (egl on a GPU machine), use osmesa: it renders on any CPU.
@@ -36,15 +37,4 @@ _LAZY = {
 }
 
 __all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'nicag.sim' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
