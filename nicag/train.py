@@ -81,7 +81,8 @@ class TrainConfig:
 
 
 TRAIN_PRESETS = {
-    "quick": TrainConfig(epochs=30, plateau_patience=3, early_stop_patience=8),
+    # a quick stream has about 1.5k training samples: small batches give the model enough steps
+    "quick": TrainConfig(epochs=100, batch_size=64, plateau_patience=8, early_stop_patience=20),
     "paper": TrainConfig(),
 }
 

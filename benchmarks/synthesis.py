@@ -1,0 +1,165 @@
+"""Grasp synthesis speed: kept grasps per CPU second and acceptance on household and
+adversarial objects, scaling from 1 to 2 processes, and the quick preset end to end.
+
+    python benchmarks/synthesis.py [--hand dlr_hit2] [--objects 6] [--grasps 100]
+                                   [--skip-scaling] [--skip-quick] [--out results.json]
+
+Rates: each object alone in this process (`SampleAndClose.synthesize`), CPU seconds of
+this process. Scaling: `make_dataset` over the same household objects with 1 and with 2
+worker processes, wall clock. Quick preset: `make_dataset(..., preset="quick")` from an
+empty folder, wall clock (convex decompositions cached on disk beforehand are reused).
+Prints a markdown section for benchmarks/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def rates(hand, set_name: str, count: int, grasps: int) -> list[dict]:
+    from nicag.data.synthesis import SampleAndClose
+    from nicag.objects import load_object_set
+
+    synthesizer = SampleAndClose(hand)
+    rows = []
+    objects = load_object_set(set_name)
+    for k in range(min(count, len(objects))):
+        obj = objects[k]
+        obj.convex_parts()  # decomposition outside the timing (cached on disk after the first run)
+        cpu, wall = time.process_time(), time.perf_counter()
+        result = synthesizer.synthesize(obj, grasps, seed=k, progress=False)
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        rows.append({"object": obj.name, "grasps": len(result), "attempts": result.attempts,
+                     "simulated": result.simulated, "cpu_s": cpu, "wall_s": wall,
+                     "grasps_per_cpu_s": len(result) / cpu, "acceptance": result.acceptance,
+                     "simulated_acceptance": result.simulated_acceptance})
+        print(f"{obj.name:<28} {len(result):>4} grasps {result.attempts:>6} candidates "
+              f"{len(result) / cpu:6.2f} grasps/CPU-s  accept {result.acceptance:6.1%}", flush=True)
+    return rows
+
+
+def scaling(hand, objects: int, grasps: int) -> list[dict]:
+    from nicag.data.make import make_dataset
+
+    rows = []
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            dataset = make_dataset(Path(tmp) / "d", hand, "household", objects_limit=objects, grasps=grasps,
+                                   min_grasps=1, workers=workers, progress=False)
+            wall = time.perf_counter() - start
+            total = dataset.summary()["grasps"]
+        rows.append({"workers": workers, "objects": len(dataset), "grasps": total, "wall_s": wall,
+                     "grasps_per_s": total / wall, "load": os.getloadavg()[0]})
+        print(f"{workers} worker(s): {total} grasps on {len(dataset)} objects in {wall:.1f} s", flush=True)
+    return rows
+
+
+def quick_preset(hand) -> dict:
+    from nicag.data.make import make_dataset
+
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        dataset = make_dataset(Path(tmp) / "quick", hand, "household", preset="quick", progress=False,
+                               log=lambda message: print("  " + message, flush=True))
+        wall = time.perf_counter() - start
+        summary = dataset.summary()
+        grasps = [dataset.entry(n)["grasps"] for n in dataset.names]
+        attempts = sum(e["attempts"] for e in dataset.manifest["experiences"]) + sum(
+            s.get("attempts", 0) for s in dataset.manifest["skipped"])
+    row = {"wall_s": wall, "load": os.getloadavg()[1], "objects": summary["experiences"], "grasps": summary["grasps"],
+           "min_grasps_per_object": min(grasps) if grasps else 0, "skipped": summary["skipped"],
+           "candidates": attempts, "workers": os.cpu_count()}
+    print(f"quick preset: {row['objects']} objects, {row['grasps']} grasps, {row['skipped']} skipped, "
+          f"{wall:.0f} s", flush=True)
+    return row
+
+
+def markdown(results: dict) -> str:
+    lines = [f"### {results['date']}, {results['machine']}", "",
+             f"`python benchmarks/synthesis.py --objects {results['objects']} --grasps {results['grasps']}`", "",
+             "Sample and close (`nicag.data.synthesis`), one object at a time in one process; rates per CPU second.", "",
+             "| object | grasps | candidates | simulated | grasps / CPU-s | acceptance | per simulated |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for set_name in ("household", "adversarial"):
+        for r in results["rates"][set_name]:
+            lines.append(f"| {r['object']} | {r['grasps']} | {r['attempts']} | {r['simulated']} | "
+                         f"{r['grasps_per_cpu_s']:.2f} | {r['acceptance']:.1%} | {r['simulated_acceptance']:.1%} |")
+        rows = results["rates"][set_name]
+        if rows:
+            grasps = sum(r["grasps"] for r in rows)
+            lines.append(f"| **{set_name}, all** | {grasps} | {sum(r['attempts'] for r in rows)} | "
+                         f"{sum(r['simulated'] for r in rows)} | {grasps / sum(r['cpu_s'] for r in rows):.2f} | "
+                         f"{grasps / sum(r['attempts'] for r in rows):.1%} | "
+                         f"{grasps / max(1, sum(r['simulated'] for r in rows)):.1%} |")
+    if results.get("scaling"):
+        lines += ["", "| processes | objects | grasps | wall s | grasps / s | speedup | load average (1 min) after |",
+                  "|---:|---:|---:|---:|---:|---:|---:|"]
+        base = results["scaling"][0]["grasps_per_s"]
+        for r in results["scaling"]:
+            lines.append(f"| {r['workers']} | {r['objects']} | {r['grasps']} | {r['wall_s']:.1f} | "
+                         f"{r['grasps_per_s']:.2f} | {r['grasps_per_s'] / base:.2f}x | {r.get('load', float('nan')):.1f} |")
+    if results.get("quick"):
+        q = results["quick"]
+        lines += ["", f"Quick preset end to end (`nicag data make --preset quick`, {q['workers']} processes): "
+                      f"{q['objects']} objects x at least {q['min_grasps_per_object']} grasps = {q['grasps']} grasps, "
+                      f"{q['skipped']} objects skipped, {q['candidates']} candidates, **{q['wall_s']:.0f} s** "
+                      f"(load average over 5 min: {q.get('load', float('nan')):.1f})."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--hand", default="dlr_hit2")
+    parser.add_argument("--objects", type=int, default=6, help="objects per set for the rates")
+    parser.add_argument("--grasps", type=int, default=100, help="grasps per object for the rates")
+    parser.add_argument("--scaling-objects", type=int, default=4)
+    parser.add_argument("--scaling-grasps", type=int, default=40)
+    parser.add_argument("--skip-rates", action="store_true")
+    parser.add_argument("--skip-scaling", action="store_true")
+    parser.add_argument("--skip-quick", action="store_true")
+    parser.add_argument("--out", help="also write the figures as JSON here")
+    args = parser.parse_args()
+
+    import torch
+
+    import nicag
+
+    torch.set_num_threads(1)
+    hand = nicag.load_hand(args.hand)
+    results = {
+        "date": datetime.date.today().isoformat(),
+        "machine": f"{cpu_name()}, {os.cpu_count()} CPU cores (shared), Python {platform.python_version()}",
+        "objects": args.objects, "grasps": args.grasps,
+        "rates": {s: [] if args.skip_rates else rates(hand, s, args.objects, args.grasps)
+                  for s in ("household", "adversarial")},
+    }
+    if not args.skip_scaling:
+        results["scaling"] = scaling(hand, args.scaling_objects, args.scaling_grasps)
+    if not args.skip_quick:
+        results["quick"] = quick_preset(hand)
+    if args.out:
+        Path(args.out).write_text(json.dumps(results, indent=1))
+    print()
+    print(markdown(results))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""`nicag data make|info|validate|show|import`."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(sub) -> None:
+    parser = sub.add_parser("data", help="grasp datasets: synthesize, inspect, validate, import")
+    actions = parser.add_subparsers(dest="action", metavar="ACTION")
+    actions.required = True
+
+    make = actions.add_parser("make", help="synthesize grasps object by object into a dataset folder (resumable)")
+    make.add_argument("--hand", required=True, help="a registered hand name or a URDF path")
+    make.add_argument("--objects", default="household", help="an object set (household, adversarial, folder, ...)")
+    make.add_argument("--objects-path", metavar="DIR", help="folder of meshes (for --objects folder)")
+    make.add_argument("--out", required=True, metavar="DIR", help="the dataset folder (made, or continued)")
+    make.add_argument("--preset", default="quick", choices=("quick", "paper"), help="sizes (default: quick)")
+    make.add_argument("--objects-limit", type=int, metavar="N", help="experiences in the stream")
+    make.add_argument("--grasps", type=int, metavar="N", help="grasps per object")
+    make.add_argument("--min-grasps", type=int, metavar="N", help="objects with fewer grasps are skipped")
+    make.add_argument("--points", type=int, metavar="N", help="points per object cloud (default 1024)")
+    make.add_argument("--workers", type=int, metavar="N", help="processes (default: every core)")
+    make.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    make.add_argument("--ray", action="store_true", help="run objects as Ray tasks when Ray is installed")
+    make.add_argument("--quiet", action="store_true", help="no progress bar")
+    make.set_defaults(run=run_make)
+
+    info = actions.add_parser("info", help="hand, sizes, splits and per-object synthesis figures of a dataset")
+    info.add_argument("dir", help="the dataset folder")
+    info.set_defaults(run=run_info)
+
+    validate = actions.add_parser("validate", help="check every file of a dataset; exit 1 listing the problems")
+    validate.add_argument("dir", help="the dataset folder")
+    validate.set_defaults(run=run_validate)
+
+    show = actions.add_parser("show", help="draw a sample of one object's grasps into a PNG")
+    show.add_argument("dir", help="the dataset folder")
+    show.add_argument("object", help="an object name in the dataset (see `nicag data info`)")
+    show.add_argument("--out", metavar="PNG", help="picture path (default: <object>.png here)")
+    show.add_argument("-n", type=int, default=8, help="grasps to draw (default 8)")
+    show.add_argument("--split", choices=("train", "val", "test"), help="draw from one split only")
+    show.add_argument("--simulate", action="store_true", help="draw each grasp after the success protocol")
+    show.set_defaults(run=run_show)
+
+    importer = actions.add_parser("import", help="a folder of <object>.npz (t, q, theta) + meshes into a dataset")
+    importer.add_argument("folder", help="folder with <stem>.npz and <stem>.obj|.stl|.ply|.off per object")
+    importer.add_argument("--hand", required=True, help="the hand the grasps are for")
+    importer.add_argument("--out", required=True, metavar="DIR", help="the dataset folder (made, or added to)")
+    importer.add_argument("--scale", type=float, default=1.0, help="mesh (and grasp frame) scale to metres")
+    importer.add_argument("--no-center", action="store_true", help="keep the mesh frame (default: centre of mass)")
+    importer.add_argument("--fix-couplings", action="store_true", help="set coupled joints from their sources")
+    importer.add_argument("--points", type=int, default=1024, help="points per object cloud")
+    importer.add_argument("--seed", type=int, default=0, help="seed of clouds and splits")
+    importer.set_defaults(run=run_import)
+
+
+def run_make(args) -> int:
+    from nicag.data.make import make_dataset
+
+    params = {"path": args.objects_path} if args.objects_path else None
+    dataset = make_dataset(
+        args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
+        grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,
+        object_params=params, use_ray=args.ray, progress=not args.quiet,
+        log=lambda message: print(message, file=sys.stderr),
+    )
+    summary = dataset.summary()
+    print(f"{dataset.path}: {summary['experiences']} experiences, {summary['grasps']} grasps"
+          f"{', ' + str(summary['skipped']) + ' objects skipped' if summary['skipped'] else ''}")
+    return 0
+
+
+def run_info(args) -> int:
+    from nicag.data.storage import open_dataset
+
+    dataset = open_dataset(args.dir, verify=False)
+    m = dataset.manifest
+    summary = dataset.summary()
+    splits = summary["splits"]
+    print(f"dataset {dataset.path} ({m['format']} version {m['version']}, made by {m.get('created_by')}, "
+          f"nicag {m.get('nicag_version')})")
+    print(f"  hand          {dataset.hand_name} ({dataset.dof} joints)")
+    print(f"  state         {'complete' if dataset.complete else 'incomplete (a run is going on or was stopped)'}")
+    print(f"  experiences   {summary['experiences']}; grasps {summary['grasps']} "
+          f"(train {splits['train']}, val {splits['val']}, test {splits['test']}); "
+          f"{dataset.points} points per cloud")
+    recipe = m.get("recipe", {})
+    if "objects" in recipe:
+        objects = recipe["objects"]
+        described = (f"set {objects['set']} {objects.get('params') or ''}".rstrip() if "set" in objects
+                     else f"{len(objects.get('names', []))} given objects")
+        print(f"  objects       {described}; limit {recipe.get('objects_limit')}, "
+              f"{recipe.get('grasps')} grasps each (at least {recipe.get('min_grasps')}), seed {recipe.get('seed')}")
+    if m.get("skipped"):
+        print(f"  skipped       {', '.join(s['name'] for s in m['skipped'])}")
+    print(f"{'#':>4}  {'object':<32}{'grasps':>8}{'accept':>9}{'tried':>8}{'seconds':>9}")
+    for k, name in enumerate(dataset.order):
+        e = dataset.entry(name)
+        accept = f"{e['acceptance']:.1%}" if "acceptance" in e else "-"
+        tried = str(e.get("attempts", "-"))
+        seconds = f"{e['seconds']:.0f}" if "seconds" in e else "-"
+        print(f"{k:>4}  {name:<32}{e['grasps']:>8}{accept:>9}{tried:>8}{seconds:>9}")
+    return 0
+
+
+def run_validate(args) -> int:
+    from nicag.data.storage import validate_dataset
+
+    problems = validate_dataset(args.dir)
+    if problems:
+        for problem in problems:
+            print(problem)
+        print(f"{len(problems)} problem(s) in {args.dir}", file=sys.stderr)
+        return 1
+    print(f"{args.dir}: ok")
+    return 0
+
+
+def run_show(args) -> int:
+    import numpy as np
+    import torch
+
+    from nicag.data.storage import experience_file_name, open_dataset
+    from nicag.errors import InputError
+    from nicag.sim import render_grasps
+
+    if args.n < 1:
+        raise InputError("-n must be at least 1")
+    dataset = open_dataset(args.dir)
+    experience = dataset.experience(args.object)
+    index = experience.indices(args.split) if args.split else np.arange(len(experience))
+    if len(index) == 0:
+        raise InputError(f"{experience.name} has no grasps{' in ' + args.split if args.split else ''}")
+    chosen = index[np.linspace(0, len(index) - 1, min(args.n, len(index))).round().astype(int)]
+    out = args.out or experience_file_name(experience.name).replace(".npz", ".png")
+    path = render_grasps(dataset.hand(), experience.object(), experience.grasps[torch.as_tensor(chosen)], out,
+                         simulate=args.simulate, config=dataset.sim_config())
+    print(f"wrote {path} ({len(chosen)} grasps of {experience.name})")
+    return 0
+
+
+def run_import(args) -> int:
+    from nicag.data.importer import import_folder
+
+    dataset = import_folder(args.out, args.hand, args.folder, scale=args.scale, center=not args.no_center,
+                            points=args.points, seed=args.seed, fix_couplings=args.fix_couplings)
+    summary = dataset.summary()
+    print(f"{dataset.path}: {summary['experiences']} experiences, {summary['grasps']} grasps")
+    return 0

@@ -1,0 +1,83 @@
+"""What grasp synthesis needs to know about a hand: how it approaches and how it closes.
+
+Everything is derived from the HandSpec and its URDF, so any registered hand works.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HandFrames:
+    """Approach axis, grasp centre and finger chains of a hand, in its base frame.
+
+    approach: unit palm normal (`metadata["palm_normal"]`, else the mean fingertip motion
+    from the pre-grasp to the closed configuration). centre: the point the object is aimed
+    at (the centroid of the fingertips in the closed configuration). reach: the largest
+    distance of a hand surface point from the centre, with the fingers open.
+    fingers: {name: theta indices} for each chain of joints hanging from the palm;
+    link_finger: {link: finger name or None for links of the palm}.
+    closing: per joint +1 / -1 / 0, the sign of (closed - pregrasp).
+    """
+
+    approach: np.ndarray
+    centre: np.ndarray
+    reach: float
+    fingers: dict
+    link_finger: dict
+    closing: np.ndarray
+
+    def finger_index(self) -> np.ndarray:
+        """(dof,) index of the finger each joint belongs to (order of `fingers`)."""
+        out = np.zeros(sum(len(v) for v in self.fingers.values()), dtype=np.intp)
+        for k, joints in enumerate(self.fingers.values()):
+            out[joints] = k
+        return out
+
+    def fingers_of(self, links) -> set:
+        """The fingers (names) that the given links belong to; palm links are left out."""
+        return {self.link_finger.get(link) for link in links} - {None}
+
+
+def hand_frames(hand) -> HandFrames:
+    """The HandFrames of a Hand (see HandFrames for how each part is derived)."""
+    import torch
+
+    spec = hand.spec
+    kin = hand.kinematics(dtype=torch.float64)
+    pregrasp, closed = torch.tensor(spec.pregrasp), torch.tensor(spec.closed)
+    with torch.no_grad():
+        if spec.fingertip_links:
+            tips_open, tips_closed = kin.fingertips(pregrasp).numpy(), kin.fingertips(closed).numpy()
+        else:
+            tips_open, tips_closed = kin.surface_points(pregrasp).numpy(), kin.surface_points(closed).numpy()
+        surface = kin.surface_points(pregrasp).numpy()
+    normal = spec.metadata.get("palm_normal")
+    approach = np.asarray(normal, dtype=np.float64) if normal is not None else (tips_closed - tips_open).mean(0)
+    norm = float(np.linalg.norm(approach))
+    approach = approach / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+    centre = tips_closed.mean(0)
+    reach = float(np.linalg.norm(surface - centre, axis=1).max())
+
+    info = hand.urdf_info
+    parent = {j.child: j for j in info.joints}
+
+    def top_joint(link):  # the movable joint nearest the root on the way to `link`
+        top = None
+        while link in parent:
+            joint = parent[link]
+            if joint.type != "fixed":
+                top = joint.name
+            link = joint.parent
+        return top
+
+    child_of = {j.name: j.child for j in info.joints}
+    fingers: dict[str, list[int]] = {}
+    for k, name in enumerate(spec.joint_names):
+        fingers.setdefault(top_joint(child_of[name]), []).append(k)
+    link_finger = {link: top_joint(link) for link in info.links}
+    closing = np.sign(np.round(spec.closed - spec.pregrasp, 9))
+    return HandFrames(approach, centre, reach, fingers, link_finger, closing)

@@ -1,0 +1,405 @@
+"""Make a dataset: synthesize grasps object after object, in processes, resumably.
+
+Objects are taken in the set's order; each is synthesized in a worker process (or a Ray
+task), and results are committed in that same order: the experience file is written
+atomically, then the manifest. An object with fewer than `min_grasps` grasps is recorded
+as skipped. The run stops when `objects_limit` objects are kept or the set runs out. A
+killed run, started again with the same settings, continues after the last committed
+object; a finished dataset is left as it is. The result does not depend on the number of
+workers: each object has its own seed, and commits follow the set's order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from nicag.data.errors import DatasetError
+from nicag.data.experience import DEFAULT_POINTS, SPLITS, GraspExperience, object_seed
+from nicag.data.synthesis import SynthesisConfig, _jsonable
+from nicag.errors import InputError
+
+SYNTHESIZER = "sample_and_close"
+
+
+@dataclass(frozen=True)
+class DataPreset:
+    """Sizes of a dataset run. objects_limit: experiences in the stream; grasps: grasps per
+    object; min_grasps: fewer and the object is skipped; set_size: objects a procedural
+    set is made with (room for skipped ones); workers: processes (None: every core)."""
+
+    name: str
+    objects_limit: int
+    grasps: int
+    min_grasps: int
+    set_size: int | None
+    workers: int | None
+    points: int = DEFAULT_POINTS
+    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+
+
+PRESETS = {
+    # minutes on a 2-core CPU: 12 household objects x 200 grasps
+    "quick": DataPreset("quick", objects_limit=12, grasps=200, min_grasps=200, set_size=36, workers=None,
+                        synthesis=SynthesisConfig(max_attempts=4000, give_up_after=500)),
+    # the paper's scale: 278 objects, about a million grasps; every core, or a Ray cluster
+    "paper": DataPreset("paper", objects_limit=278, grasps=3600, min_grasps=1000, set_size=400, workers=None,
+                        synthesis=SynthesisConfig(max_attempts=200000, give_up_after=5000)),
+}
+
+
+def resolve_preset(preset: str | DataPreset) -> DataPreset:
+    """A DataPreset by name ('quick', 'paper') or as given."""
+    if isinstance(preset, DataPreset):
+        return preset
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset {preset!r}; presets: {', '.join(PRESETS)}")
+    return PRESETS[preset]
+
+
+# ---- the work of one object (runs in a worker) ------------------------------------------------
+@dataclass
+class _Task:
+    index: int
+    name: str
+    hand: Any  # HandSpec: workers need no plugin registry
+    source: Any  # (set name, params) or a GraspObject
+    config: SynthesisConfig
+    grasps: int
+    required: int
+    seed: int
+    points: int
+
+
+def _object_of(task: _Task):
+    if isinstance(task.source, tuple):
+        from nicag.objects import load_object_set
+
+        set_name, params = task.source
+        return load_object_set(set_name, **params)[task.name]
+    return task.source
+
+
+def _run_task(task: _Task, queue=None) -> tuple[int, GraspExperience, dict]:
+    from nicag.data.synthesis import SampleAndClose
+
+    obj = _object_of(task)
+    synthesizer = SampleAndClose(task.hand, task.config)
+    last = [0]
+
+    def report(found: int, attempts: int) -> None:
+        if queue is not None and found != last[0]:
+            queue.put((task.index, found - last[0]))
+            last[0] = found
+
+    result = synthesizer.synthesize(obj, task.grasps, seed=task.seed, progress=False, callback=report,
+                                    required=task.required)
+    experience = GraspExperience.from_synthesis(obj, result, points=task.points, seed=task.seed)
+    figures = {"attempts": result.attempts, "simulated": result.simulated, "seconds": round(result.seconds, 3),
+               "acceptance": round(result.acceptance, 6), "stopped": result.stopped, "rejections": result.rejections}
+    return task.index, experience, figures
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)  # one process per core; threads inside would fight for it
+
+
+# ---- the run ---------------------------------------------------------------------------------
+def make_dataset(
+    out: str | Path,
+    hand,
+    objects: str | Sequence = "household",
+    *,
+    preset: str | DataPreset = "quick",
+    objects_limit: int | None = None,
+    grasps: int | None = None,
+    min_grasps: int | None = None,
+    workers: int | None = None,
+    seed: int = 0,
+    points: int | None = None,
+    object_params: Mapping[str, Any] | None = None,
+    synthesis: SynthesisConfig | Mapping | None = None,
+    use_ray: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+    log: Callable[[str], None] | None = None,
+):
+    """Make (or finish) the dataset in folder `out` and return it as a GraspDataset.
+
+    hand: a Hand, HandSpec or registered name. objects: an object-set name (made with
+    `object_params`, and with n = the preset's set_size when the set takes `n` and none is
+    given) or a sequence of GraspObjects. Unset sizes come from the preset. seed: the base
+    seed (each object's seed is `object_seed(name, seed)`; the stream order is shuffled
+    with it). stop_after: commit at most this many objects in this call, then return (the
+    dataset stays incomplete and a later call continues). use_ray: run objects as Ray tasks
+    when Ray is installed (processes otherwise).
+    """
+    from nicag.data.storage import (GraspDataset, experience_file_name, new_manifest, read_manifest,
+                                    write_experience, write_manifest, OBJECTS_DIR, MANIFEST)
+    from nicag.hand import load_hand
+
+    say = log or (lambda message: None)
+    p = resolve_preset(preset)
+    hand = load_hand(hand)
+    limit = _positive(p.objects_limit if objects_limit is None else objects_limit, "objects_limit")
+    per_object = _positive(p.grasps if grasps is None else grasps, "grasps")
+    minimum = min(per_object, p.min_grasps if min_grasps is None else int(min_grasps))
+    n_points = _positive(p.points if points is None else points, "points")
+    workers = _workers(p.workers if workers is None else workers)
+    config = p.synthesis if synthesis is None else (
+        synthesis if isinstance(synthesis, SynthesisConfig) else SynthesisConfig.from_dict(synthesis))
+    names, sources, set_record = _objects(objects, object_params, p.set_size)
+
+    recipe = _jsonable({"objects": set_record, "objects_limit": limit, "grasps": per_object,
+                        "min_grasps": minimum, "points": n_points, "seed": int(seed),
+                        "synthesizer": SYNTHESIZER, "synthesis": config.to_dict()})
+    sim = _jsonable(dataclasses.asdict(config.sim_config()))
+    out = Path(out)
+    if (out / MANIFEST).is_file():
+        manifest = read_manifest(out)
+        _check_same_recipe(out, manifest, hand, recipe)
+        if manifest.get("complete"):
+            say(f"{out}: complete, nothing to do")
+            return GraspDataset(out)
+    else:
+        if out.exists() and any(out.iterdir()):
+            raise DatasetError(f"{out}: exists and is not a nicag dataset; choose an empty or new folder")
+        manifest = new_manifest(hand, "nicag data make", recipe, sim, n_points)
+        manifest["stream_seed"] = int(seed)
+        write_manifest(out, manifest)
+
+    done = {e["name"] for e in manifest["experiences"]} | {s["name"] for s in manifest["skipped"]}
+    pending = [k for k, name in enumerate(names) if name not in done]
+    kept = len(manifest["experiences"])
+    taken = {e["file"] for e in manifest["experiences"]}
+    tasks = [_Task(k, names[k], hand.spec, sources[k], config, per_object, max(1, minimum), object_seed(names[k], seed),
+                   n_points)
+             for k in pending]
+    if kept and tasks:
+        say(f"{out}: resuming after {len(done)} objects ({kept} kept)")
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=limit * per_object, initial=kept * per_object, desc="grasps", unit="grasp",
+               disable=not progress, dynamic_ncols=True)
+    start, found_now = time.perf_counter(), [0]
+
+    def on_grasps(count: int) -> None:
+        found_now[0] += count
+        bar.update(count)
+        rate = found_now[0] / max(time.perf_counter() - start, 1e-9)
+        bar.set_postfix(objects=f"{kept}/{limit}", rate=f"{rate:.1f} grasps/s")
+
+    committed = 0
+
+    def commit(experience: GraspExperience, figures: dict, seed_: int) -> None:
+        nonlocal kept, committed
+        name = experience.name
+        if len(experience) >= minimum:
+            file = f"{OBJECTS_DIR}/{experience_file_name(name, taken)}"
+            taken.add(file.split('/', 1)[1])
+            digest, size = write_experience(out / file, experience)
+            counts = {s: int((experience.split == k).sum()) for k, s in enumerate(SPLITS)}
+            manifest["experiences"].append({"name": name, "file": file, "sha256": digest, "bytes": size,
+                                            "grasps": len(experience), "splits": counts, "seed": seed_, **figures})
+            kept += 1
+            say(f"{name}: {len(experience)} grasps ({figures['acceptance']:.1%} of {figures['attempts']} candidates)")
+        else:
+            on_grasps(-len(experience))  # the bar counts grasps that will be in the dataset
+            manifest["skipped"].append({"name": name, "seed": seed_, "grasps": len(experience),
+                                        "reason": f"{len(experience)} grasps, fewer than {minimum}", **figures})
+            say(f"{name}: skipped, {len(experience)} grasps in {figures['attempts']} candidates")
+        committed += 1
+        manifest["order"] = _stream_order([e["name"] for e in manifest["experiences"]], seed)
+        manifest["complete"] = kept >= limit
+        write_manifest(out, manifest)
+
+    try:
+        runner = _run_ray if use_ray and _ray_available(say) else _run_processes
+        runner(tasks, workers, commit, on_grasps, lambda: kept >= limit or (stop_after is not None and committed >= stop_after),
+               lambda outstanding: kept + outstanding < limit, progress)
+    finally:
+        bar.close()
+    if (stop_after is None or committed < stop_after) and not manifest["complete"]:
+        manifest["complete"] = True  # the set ran out before the limit
+        write_manifest(out, manifest)
+        if kept < limit:
+            say(f"{out}: the object set gave only {kept} of {limit} objects with {minimum} grasps")
+    return GraspDataset(out)
+
+
+def _run_processes(tasks, workers, commit, on_grasps, finished, may_start, progress) -> None:
+    """Run tasks in `workers` processes (or in this one for workers == 1), committing in order."""
+    if workers == 1:
+        for task in tasks:
+            if finished() or not may_start(0):
+                return
+            _, experience, figures = _run_task(task, _Direct(on_grasps))
+            commit(experience, figures, task.seed)
+        return
+    import multiprocessing
+    import queue as queue_module
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    context = multiprocessing.get_context("spawn")
+    manager = context.Manager() if progress else None
+    updates = manager.Queue() if manager else None
+    todo = list(tasks)
+    running, ready = {}, {}
+    next_commit = 0
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init) as pool:
+            while True:
+                # start work while it can only be needed: never more than the limit can use
+                while todo and len(running) < workers and may_start(len(running) + len(ready)) and not finished():
+                    task = todo.pop(0)
+                    running[pool.submit(_run_task, task, updates)] = task
+                if not running and not ready:
+                    return
+                done, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
+                while updates is not None:
+                    try:
+                        on_grasps(updates.get_nowait()[1])
+                    except queue_module.Empty:
+                        break
+                for future in done:
+                    task = running.pop(future)
+                    ready[task.index] = (future.result(), task)
+                # commit in the set's order
+                while next_commit < len(tasks) and tasks[next_commit].index in ready:
+                    (index, experience, figures), task = ready.pop(tasks[next_commit].index)
+                    commit(experience, figures, task.seed)
+                    next_commit += 1
+                    if finished():
+                        for future in running:
+                            future.cancel()
+                        return
+    finally:
+        if manager is not None:
+            manager.shutdown()
+
+
+class _Direct:
+    """A stand-in for a process queue that hands updates straight to the progress bar."""
+
+    def __init__(self, on_grasps):
+        self.on_grasps = on_grasps
+
+    def put(self, item) -> None:
+        self.on_grasps(item[1])
+
+
+def _ray_available(say) -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        warnings.warn("ray is not installed; running the objects in local processes instead", stacklevel=3)
+        say("ray is not installed; using local processes")
+        return False
+    return True
+
+
+def _run_ray(tasks, workers, commit, on_grasps, finished, may_start, progress) -> None:
+    """The same as _run_processes with Ray tasks (a cluster when `ray.init` finds one)."""
+    import ray
+
+    ray.init(ignore_reinit_error=True)
+    remote = ray.remote(_run_task)
+    todo = list(tasks)
+    running, ready, next_commit = {}, {}, 0
+    parallel = max(workers, int(ray.available_resources().get("CPU", workers)))
+    while True:
+        while todo and len(running) < parallel and may_start(len(running) + len(ready)) and not finished():
+            task = todo.pop(0)
+            running[remote.remote(task)] = task
+        if not running and not ready:
+            return
+        done, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+        for ref in done:
+            task = running.pop(ref)
+            index, experience, figures = ray.get(ref)
+            on_grasps(len(experience))
+            ready[task.index] = ((index, experience, figures), task)
+        while ready and next_commit < len(tasks) and tasks[next_commit].index in ready:
+            (index, experience, figures), task = ready.pop(tasks[next_commit].index)
+            commit(experience, figures, task.seed)
+            next_commit += 1
+            if finished():
+                for ref in running:
+                    ray.cancel(ref, force=True)
+                return
+
+
+# ---- helpers ---------------------------------------------------------------------------------
+def _positive(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _workers(value) -> int:
+    if value is None:
+        return max(1, os.cpu_count() or 1)
+    return _positive(value, "workers")
+
+
+def _objects(objects, params, set_size) -> tuple[list[str], list, Any]:
+    """(names, per-object sources for the workers, the recipe's record of the objects)."""
+    if isinstance(objects, str):
+        import inspect
+
+        from nicag import plugins
+        from nicag.objects import load_object_set
+
+        params = dict(params or {})
+        factory = plugins.load(plugins.OBJECT_SETS, objects)
+        try:
+            takes_n = "n" in inspect.signature(factory).parameters
+        except (TypeError, ValueError):
+            takes_n = False
+        if takes_n and "n" not in params and set_size is not None:
+            params["n"] = int(set_size)
+        names = load_object_set(objects, **params).names()
+        return names, [(objects, params)] * len(names), {"set": objects, "params": params}
+    from nicag.objects import as_object
+
+    items = [as_object(o) for o in objects]
+    names = [o.name for o in items]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise InputError(f"objects must have distinct names; repeated: {', '.join(repeated)}")
+    return names, items, {"names": names}
+
+
+def _stream_order(names: list[str], seed: int) -> list[str]:
+    import numpy as np
+
+    permutation = np.random.default_rng([int(seed), 2]).permutation(len(names))
+    return [names[k] for k in permutation]
+
+
+def _check_same_recipe(out: Path, manifest: dict, hand, recipe: dict) -> None:
+    from nicag.data.storage import hand_record
+
+    if manifest.get("hand") != _jsonable(hand_record(hand)):
+        raise DatasetError(f"{out}: holds grasps of hand {manifest.get('hand', {}).get('name')!r}, not "
+                           f"{hand.spec.name!r}; choose another folder")
+    old = manifest.get("recipe", {})
+    differ = sorted(k for k in set(old) | set(recipe) if old.get(k) != recipe.get(k))
+    if differ:
+        raise DatasetError(f"{out}: was made with other settings ({', '.join(differ)} differ); "
+                           "continue it with the same settings or choose another folder")
+
+
+def estimate_grasps(preset: str | DataPreset) -> int:
+    """Grasps a preset aims at (objects x grasps per object)."""
+    p = resolve_preset(preset)
+    return p.objects_limit * p.grasps
+
