@@ -6,9 +6,11 @@ with a Python loop over Pinocchio and with pytorch_kinematics on the same URDF.
 Prints configurations per second (higher is better). "links" poses every link; "fwd"
 poses every link and the surface points; "fwd+bwd" also back-propagates a scalar loss on
 poses and points to theta (for Pinocchio: the frame Jacobians of every link, what a
-gradient needs). pytorch_kinematics' link poses go through nicag's point posing, so the
-rows differ only in the kinematics. pytorch_kinematics
-is optional (`pip install -e ".[bench]"`); its rows are skipped when it is missing.
+gradient needs). Two pytorch_kinematics columns, both on the same URDF: "pk" poses the
+points the way its users do, with `Transform3d.transform_points` per link; "pk+nicag pts"
+sends its link poses through nicag's point posing, so only the kinematics differs.
+pytorch_kinematics is optional (`pip install -e ".[bench]"`); without it those columns
+are skipped.
 """
 
 from __future__ import annotations
@@ -81,6 +83,30 @@ def pinocchio_case(hand, theta: np.ndarray, kin64, mode: str):
     return run
 
 
+def pytorch_kinematics_native_case(chain, order, kin, theta, mode: str):
+    """pytorch_kinematics as its users pose points: Transform3d.transform_points per link."""
+    names = kin.link_names
+    local = {}
+    for k, link in enumerate(kin.chunk_link.tolist()):
+        local.setdefault(names[link], []).append(kin.chunk_points[k])
+    local = {name: torch.cat(chunks) for name, chunks in local.items()}
+
+    def run():
+        th = theta[:, order].detach().requires_grad_(mode == "fwd+bwd")
+        frames = chain.forward_kinematics(th)
+        if mode == "links":
+            torch.stack([frames[name].get_matrix() for name in names], 1)
+            return
+        posed = [frames[name].transform_points(p) for name, p in local.items()]
+        # a link on the fixed root comes back unbatched
+        points = torch.cat([x if x.ndim == 3 else x.expand(len(th), -1, -1) for x in posed], dim=1)
+        if mode == "fwd+bwd":
+            poses = torch.stack([frames[name].get_matrix() for name in names], 1)
+            (points.sum() + poses.sum()).backward()
+
+    return run
+
+
 def pytorch_kinematics_case(chain, order, kin, theta, mode: str):
     names = kin.link_names
 
@@ -91,7 +117,7 @@ def pytorch_kinematics_case(chain, order, kin, theta, mode: str):
         if mode == "links":
             return
         # the same point posing as nicag's, so only the kinematics differs
-        points = kin._pose_points(poses[..., :3, :3], poses[..., :3, 3])
+        points = kin._pose_points(poses)
         if mode == "fwd+bwd":
             (points.sum() + poses.sum()).backward()
 
@@ -124,7 +150,8 @@ def main() -> None:
     kin64 = hand.kinematics(dtype=torch.float64)
     n_points = kin64.num_surface_points
     print(f"{len(kin64.link_names)} links, {n_points} surface points\n")
-    header = f"{'dtype':<8}{'pass':<9}{'batch':>6}{'nicag':>14}{'pinocchio':>14}{'pytorch_kin':>14}{'vs pin':>9}{'vs pk':>8}"
+    header = (f"{'dtype':<8}{'pass':<9}{'batch':>6}{'nicag':>12}{'pinocchio':>12}{'pk':>12}{'pk+nicag pts':>14}"
+              f"{'vs pin':>8}{'vs pk':>8}{'vs pk+':>8}")
     print(header + "   (configurations per second)")
     for dtype in (torch.float32, torch.float64):
         kin = hand.kinematics(dtype=dtype)
@@ -136,11 +163,13 @@ def main() -> None:
                 ours = rate(nicag_case(kin, theta, mode), batch, args.seconds)
                 pin_rows = theta_np[: min(batch, args.pinocchio_configs)]
                 ref = rate(pinocchio_case(hand, pin_rows, kin64, mode), len(pin_rows), args.seconds)
+                native = rate(pytorch_kinematics_native_case(chain, order, kin, theta, mode), batch, args.seconds) if chain else float("nan")
                 other = rate(pytorch_kinematics_case(chain, order, kin, theta, mode), batch, args.seconds) if chain else float("nan")
-                print(f"{str(dtype).split('.')[-1]:<8}{mode:<9}{batch:>6}{ours:>14,.0f}{ref:>14,.0f}{other:>14,.0f}"
-                      f"{ours / ref:>8.1f}x{ours / other:>7.1f}x")
+                print(f"{str(dtype).split('.')[-1]:<8}{mode:<9}{batch:>6}{ours:>12,.0f}{ref:>12,.0f}{native:>12,.0f}"
+                      f"{other:>14,.0f}{ours / ref:>7.1f}x{ours / native:>7.1f}x{ours / other:>7.1f}x")
     print("\nnicag: the torch kernel; pinocchio: a Python loop over framesForwardKinematics (+ frame Jacobians for")
-    print("fwd+bwd); pytorch_kinematics: a chain built from the same URDF, its poses posed into points by nicag's code.")
+    print("fwd+bwd); pk: pytorch_kinematics on the same URDF, points posed with its Transform3d.transform_points per")
+    print("link; pk+nicag pts: its link poses posed into points by nicag's code, so only the kinematics differs.")
 
 
 if __name__ == "__main__":
