@@ -67,10 +67,11 @@ def test_model_overfits_a_tiny_experience(dlr):
     model = GraspCVAE(dlr, TINY)
     samples = SampleSet(cloud()[None], torch.zeros(16, dtype=torch.long), random_grasps(dlr, 16, seed=1))
     kin = dlr.kinematics(dtype=torch.float32)
-    before = float(evaluate_loss(model, kin, samples).total.mean())
-    history = train_model(model, samples, config=TrainConfig(epochs=250, batch_size=16, early_stop_patience=250),
-                          progress=False)
-    after = float(evaluate_loss(model, kin, samples).total.mean())
+    weights = LossWeights(kl=0.01)  # capacity to reconstruct, not the prior's fit
+    before = float(evaluate_loss(model, kin, samples, weights).total.mean())
+    history = train_model(model, samples, config=TrainConfig(epochs=250, batch_size=16, early_stop_patience=250,
+                                                             weights=weights), progress=False)
+    after = float(evaluate_loss(model, kin, samples, weights).total.mean())
     assert after < 0.1 * before, (before, after)
     assert len(history) == 250 and history[-1]["train_loss"] < history[0]["train_loss"]
 
