@@ -15,6 +15,7 @@ the table, dated, to benchmarks/README.md under "Simulation".
 
 from __future__ import annotations
 
+from _machine import cpu_name  # benchmarks/_machine.py, beside this script
 import argparse
 import datetime
 import math
@@ -199,7 +200,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if args.append:
-        cpu = _cpu_name()
+        cpu = cpu_name()
         stamp = datetime.date.today().isoformat()
         header = "" if README.exists() and "## Simulation" in README.read_text() else "\n## Simulation\n"
         text = (f"{header}\n### {stamp}, {cpu}, Python {platform.python_version()}, MuJoCo {mujoco.__version__}\n\n"
@@ -208,16 +209,6 @@ def main() -> None:
         with open(README, "a") as handle:
             handle.write(text)
         print(f"appended to {README}")
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ Prints a markdown section for benchmarks/README.md.
 
 from __future__ import annotations
 
+from _machine import cpu_name  # benchmarks/_machine.py, beside this script
 import argparse
 import datetime
 import json
@@ -21,16 +22,6 @@ import platform
 import tempfile
 import time
 from pathlib import Path
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def rates(hand, set_name: str, count: int, grasps: int) -> list[dict]:
