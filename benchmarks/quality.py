@@ -27,7 +27,8 @@ def rows_for(model, hand, objects, n, seed, dataset_grasps=None):
     if dataset_grasps is not None:
         rows["dataset (test split)"] = []
     for k, obj in enumerate(objects):
-        rows["generated"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k),
+        rows["generated"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k,
+                                                                                 temperature=TEMPERATURE),
                                                  sim_config=SIM_CONFIG))
         rows["random wrist"].append(evaluate_grasps(hand, obj, random_wrist_grasps(hand, obj, n, seed=seed + k),
                                                     sim_config=SIM_CONFIG))
@@ -38,17 +39,20 @@ def rows_for(model, hand, objects, n, seed, dataset_grasps=None):
 
 
 SIM_CONFIG = None
+TEMPERATURE = 1.0
 
 
 def main() -> None:
-    global SIM_CONFIG
+    global SIM_CONFIG, TEMPERATURE
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
     parser.add_argument("--run", required=True)
     parser.add_argument("--unseen", type=int, default=8, help="adversarial objects to test on")
     parser.add_argument("-n", type=int, default=20, help="grasps per object (the paper: 20)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--temperature", type=float, default=1.0, help="prior scale when generating")
     args = parser.parse_args()
+    TEMPERATURE = args.temperature
 
     from nicag.data.storage import open_dataset
     from nicag.objects import load_object_set

@@ -84,6 +84,10 @@ def test_generate_respects_limits_couplings_and_seed(dlr):
     assert torch.allclose(grasps.theta, dlr.apply_couplings(grasps.theta))
     again = model.generate(cloud(), 20, generator=torch.Generator().manual_seed(3))
     assert torch.equal(grasps.theta, again.theta)
+    near = model.generate(cloud(), 20, generator=torch.Generator().manual_seed(3), temperature=0.25)
+    assert not torch.equal(near.t, grasps.t) and dlr.within_limits(near.theta.double()).all()
+    with pytest.raises(InputError, match="temperature must be positive"):
+        model.generate(cloud(), 2, temperature=0.0)
     batch = model.generate(torch.stack([cloud(), cloud(seed=1)]), 5)
     assert batch.batch_shape == (2, 5)
     assert torch.allclose(batch.q.norm(dim=-1), torch.ones(2, 5))

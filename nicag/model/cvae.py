@@ -123,15 +123,21 @@ class GraspCVAE(nn.Module):
         return self.forward(points, grasp, object_index, sample=False).grasp
 
     @torch.no_grad()
-    def generate(self, points, n: int, generator: torch.Generator | None = None) -> Grasp:
-        """n grasps per cloud from the prior: (n,) for one cloud (N, 3), (B, n) for (B, N, 3)."""
+    def generate(self, points, n: int, generator: torch.Generator | None = None, temperature: float = 1.0) -> Grasp:
+        """n grasps per cloud from the prior: (n,) for one cloud (N, 3), (B, n) for (B, N, 3).
+
+        temperature scales the prior's standard deviation: below 1 the samples stay nearer
+        the prior's centre, where the decoder has seen most training codes.
+        """
         points = self._points(points)
         single = points.ndim == 2
         clouds = points[None] if single else points
         if int(n) < 1:
             raise InputError(f"n must be at least 1, got {n}")
         features = self._features(clouds, None)
-        z = torch.randn(len(clouds), int(n), self.config.latent, generator=generator, dtype=features.dtype)
+        if not temperature > 0:
+            raise InputError(f"temperature must be positive, got {temperature}")
+        z = torch.randn(len(clouds), int(n), self.config.latent, generator=generator, dtype=features.dtype) * temperature
         inputs = torch.cat([features[:, None].expand(-1, int(n), -1), z.to(features.device)], dim=-1)
         grasp, _ = self._decode_vector(self.decoder(inputs))
         return grasp[0] if single else grasp

@@ -10,7 +10,8 @@ import torch
 from nicag.grasp import Grasp
 
 
-def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None) -> Grasp:
+def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None,
+                    temperature: float = 1.0) -> Grasp:
     """n grasps for a mesh (trimesh.Trimesh, GraspObject, or a mesh file path).
 
     The model works in an object frame centred at the centre of mass, as its training
@@ -23,7 +24,8 @@ def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | N
     centre = np.asarray(obj.mesh.center_mass, dtype=np.float64)
     points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
     model.eval()
-    grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed))
+    grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed),
+                            temperature=temperature)
     return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
 
 
