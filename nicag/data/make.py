@@ -222,7 +222,7 @@ def make_dataset(
         write_manifest(out, manifest)
 
     try:
-        runner = _run_ray if use_ray and _ray_available(say) else _run_processes
+        runner = _run_ray if use_ray and _ray_available(log) else _run_processes
         runner(tasks, workers, commit, on_grasps, lambda: kept >= limit or (stop_after is not None and committed >= stop_after),
                lambda outstanding: kept + outstanding < limit, progress)
     finally:
@@ -247,6 +247,7 @@ def _run_processes(tasks, workers, commit, on_grasps, finished, may_start, progr
     import multiprocessing
     import queue as queue_module
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     context = multiprocessing.get_context("spawn")
     manager = context.Manager() if progress else None
@@ -271,7 +272,13 @@ def _run_processes(tasks, workers, commit, on_grasps, finished, may_start, progr
                         break
                 for future in done:
                     task = running.pop(future)
-                    ready[task.index] = (future.result(), task)
+                    try:
+                        ready[task.index] = (future.result(), task)
+                    except BrokenProcessPool:
+                        raise DatasetError(
+                            f"a worker process died while synthesizing {task.name!r} (killed, out of memory, or "
+                            "started from a main module that worker processes cannot import, such as stdin); "
+                            "what was committed is kept: run again, or with workers=1") from None
                 # commit in the set's order
                 while next_commit < len(tasks) and tasks[next_commit].index in ready:
                     (index, experience, figures), task = ready.pop(tasks[next_commit].index)
@@ -296,12 +303,15 @@ class _Direct:
         self.on_grasps(item[1])
 
 
-def _ray_available(say) -> bool:
+def _ray_available(log) -> bool:
     try:
         import ray  # noqa: F401
     except ImportError:
-        warnings.warn("ray is not installed; running the objects in local processes instead", stacklevel=3)
-        say("ray is not installed; using local processes")
+        message = "ray is not installed; running the objects in local processes instead"
+        if log is None:
+            warnings.warn(message, stacklevel=3)
+        else:
+            log(message)
         return False
     return True
 
