@@ -22,28 +22,25 @@ from nicag.model.generate import generate_grasps
 PAPER = {"seen": (62.0, 0.64), "unseen": (73.0, 0.56)}  # IID-Offline, SR % and depth cm: YCB, EGAD!
 
 
-def rows_for(model, hand, objects, n, seed, dataset_grasps=None):
+def rows_for(model, hand, objects, n, seed, sim_config, temperature, dataset_grasps=None):
     rows = {"generated": [], "random wrist": []}
     if dataset_grasps is not None:
         rows["dataset (test split)"] = []
     for k, obj in enumerate(objects):
         rows["generated"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k,
-                                                                                 temperature=TEMPERATURE),
-                                                 sim_config=SIM_CONFIG))
+                                                                                 temperature=temperature),
+                                                 sim_config=sim_config))
         rows["random wrist"].append(evaluate_grasps(hand, obj, random_wrist_grasps(hand, obj, n, seed=seed + k),
-                                                    sim_config=SIM_CONFIG))
+                                                    sim_config=sim_config))
         if dataset_grasps is not None:
             g = dataset_grasps[k]
-            rows["dataset (test split)"].append(evaluate_grasps(hand, obj, g[: n], sim_config=SIM_CONFIG))
+            rows["dataset (test split)"].append(evaluate_grasps(hand, obj, g[: n], sim_config=sim_config))
     return {name: summarize(q) for name, q in rows.items()}
 
 
-SIM_CONFIG = None
-TEMPERATURE = 1.0
 
 
 def main() -> None:
-    global SIM_CONFIG, TEMPERATURE
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
     parser.add_argument("--run", required=True)
@@ -52,14 +49,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--temperature", type=float, default=1.0, help="prior scale when generating")
     args = parser.parse_args()
-    TEMPERATURE = args.temperature
 
     from nicag.data.storage import open_dataset
     from nicag.objects import load_object_set
 
     start = time.perf_counter()
     dataset = open_dataset(args.data)
-    SIM_CONFIG = dataset.sim_config()
+    sim_config = dataset.sim_config()
     model = load_checkpoint(args.run)
     hand = model.hand
     experiences = [dataset.experience(name) for name in dataset.order]
@@ -67,8 +63,8 @@ def main() -> None:
     tests = [e.grasps_of("test") for e in experiences]
     unseen = list(load_object_set("adversarial", n=args.unseen, seed=args.seed + 1))
     results = {
-        "seen": rows_for(model, hand, seen, args.n, args.seed, tests),
-        "unseen": rows_for(model, hand, unseen, args.n, args.seed),
+        "seen": rows_for(model, hand, seen, args.n, args.seed, sim_config, args.temperature, tests),
+        "unseen": rows_for(model, hand, unseen, args.n, args.seed, sim_config, args.temperature),
     }
     print(f"model {args.run} on {len(seen)} seen (dataset) and {len(unseen)} unseen (adversarial) objects, "
           f"{args.n} grasps each")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -11,6 +10,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from nicag._fields import check_field_names
 from nicag.errors import HandSpecError, InputError
 from nicag.urdf import MOVABLE_JOINT_TYPES, UrdfInfo, read_urdf
 
@@ -104,9 +104,12 @@ class HandSpec:
             raise HandSpecError(f"hand {self.name!r}: surface_points must be at least {SURFACE_CHUNK}")
         set_("metadata", dict(self.metadata))
 
-    def couple(self, theta: np.ndarray) -> np.ndarray:
-        """A copy of theta (..., dof) with every coupled joint set from its source."""
-        out = np.array(theta, dtype=np.float64, copy=True)
+    def couple(self, theta):
+        """A copy of theta (..., dof) with every coupled joint set from its source.
+
+        A torch tensor stays a tensor (differentiably); anything else becomes float64 numpy.
+        """
+        out = theta.clone() if hasattr(theta, "clone") else np.array(theta, dtype=np.float64, copy=True)
         for c in self.couplings:
             i, j = self.joint_names.index(c.follower), self.joint_names.index(c.source)
             out[..., i] = c.multiplier * out[..., j] + c.offset
@@ -146,10 +149,7 @@ class HandSpec:
         geometry, leaf links as fingertips.
         """
         info = read_urdf(path)
-        valid = {f.name for f in dataclasses.fields(cls)} - {"name", "urdf"}
-        unknown = sorted(set(overrides) - valid)
-        if unknown:
-            raise HandSpecError(f"unknown HandSpec field(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
+        check_field_names(cls, overrides, exclude=("name", "urdf"), error=HandSpecError)
         joint_names = tuple(overrides.pop("joint_names", [j.name for j in info.movable_joints]))
         movable = {j.name: j for j in info.movable_joints}
         missing = [j for j in joint_names if j not in movable]
@@ -267,13 +267,7 @@ class Hand:
 
     def apply_couplings(self, theta):
         """theta with every coupled joint set from its source (numpy or torch, batched)."""
-        if not hasattr(theta, "clone"):
-            return self.spec.couple(theta)
-        out = theta.clone()
-        for c in self.spec.couplings:
-            i, j = self.spec.index(c.follower), self.spec.index(c.source)
-            out[..., i] = c.multiplier * out[..., j] + c.offset
-        return out
+        return self.spec.couple(theta)
 
     def within_limits(self, theta, tol: float = 1e-9) -> np.ndarray:
         """Boolean (...) array: every joint within its limits."""

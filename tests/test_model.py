@@ -150,3 +150,10 @@ def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path):
     assert [round(r["train_loss"], 6) for r in history] == [round(r["train_loss"], 6) for r in full]
     for key, value in straight.state_dict().items():
         assert torch.allclose(value, again.state_dict()[key], atol=1e-6), key
+
+
+def test_unknown_config_fields_are_refused_by_name():
+    with pytest.raises(InputError, match="unknown ModelConfig field.*widht"):
+        make_model_config(widht=3)
+    with pytest.raises(InputError, match="unknown model preset 'huge'"):
+        make_model_config("huge")

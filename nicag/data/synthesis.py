@@ -34,6 +34,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from nicag._fields import replace_checked
 from nicag.errors import InputError
 
 # result fields of nicag.sim that are stored with each grasp (wall_time is not: it varies)
@@ -113,11 +114,7 @@ class SynthesisConfig:
 
     def replace(self, **changes) -> "SynthesisConfig":
         """A copy with some fields changed (unknown names are refused)."""
-        valid = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - valid)
-        if unknown:
-            raise InputError(f"unknown SynthesisConfig field(s) {', '.join(unknown)}; valid: {', '.join(sorted(valid))}")
-        return dataclasses.replace(self, **changes)
+        return replace_checked(self, **changes)
 
     def to_dict(self) -> dict:
         """Plain JSON-ready values (tuples become lists)."""

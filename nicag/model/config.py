@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from nicag._fields import check_field_names, replace_checked
 from nicag.errors import InputError
 
 
@@ -38,10 +39,7 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "ModelConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise InputError(f"unknown ModelConfig field(s): {', '.join(unknown)}")
+        check_field_names(cls, data)
         return cls(**data)
 
 
@@ -55,4 +53,4 @@ def make_model_config(preset: str = "quick", **overrides) -> ModelConfig:
     """A registered preset, with any field overridden by keyword."""
     if preset not in MODEL_PRESETS:
         raise InputError(f"unknown model preset {preset!r}; available: {', '.join(MODEL_PRESETS)}")
-    return dataclasses.replace(MODEL_PRESETS[preset], **overrides)
+    return replace_checked(MODEL_PRESETS[preset], **overrides)

@@ -6,6 +6,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from nicag._fields import replace_checked
 from nicag.errors import InputError
 
 
@@ -100,8 +101,4 @@ class SimConfig:
 
     def replace(self, **changes) -> "SimConfig":
         """A copy with some fields changed (unknown names are refused)."""
-        valid = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - valid)
-        if unknown:
-            raise InputError(f"unknown SimConfig field(s) {', '.join(unknown)}")
-        return dataclasses.replace(self, **changes)
+        return replace_checked(self, **changes)

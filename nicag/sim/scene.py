@@ -42,15 +42,19 @@ class GraspScene:
         """Body id of the hand's root link."""
         return self.model.body(self.root_link).id
 
+    def _free_joint(self, body: int, addresses) -> int:
+        """The qpos or dof address (per `addresses`) of the free joint of `body`."""
+        return int(addresses[self.model.body_jntadr[body]])
+
     @cached_property
     def root_qpos(self) -> int:
         """qpos address of the root link's free joint (position, then quaternion)."""
-        return int(self.model.jnt_qposadr[self.model.body_jntadr[self.root_body]])
+        return self._free_joint(self.root_body, self.model.jnt_qposadr)
 
     @cached_property
     def root_dof(self) -> int:
         """dof address of the root link's free joint."""
-        return int(self.model.jnt_dofadr[self.model.body_jntadr[self.root_body]])
+        return self._free_joint(self.root_body, self.model.jnt_dofadr)
 
     @cached_property
     def mocap(self) -> int:
@@ -74,12 +78,12 @@ class GraspScene:
     @cached_property
     def object_qpos(self) -> int:
         """qpos address of the object's free joint."""
-        return int(self.model.jnt_qposadr[self.model.body_jntadr[self.object_body]])
+        return self._free_joint(self.object_body, self.model.jnt_qposadr)
 
     @cached_property
     def object_dof(self) -> int:
         """dof address of the object's free joint (linear velocity first)."""
-        return int(self.model.jnt_dofadr[self.model.body_jntadr[self.object_body]])
+        return self._free_joint(self.object_body, self.model.jnt_dofadr)
 
     @cached_property
     def hand_dofs(self) -> np.ndarray:
