@@ -68,13 +68,20 @@ def main() -> None:
     }
     print(f"model {args.run} on {len(seen)} seen (dataset) and {len(unseen)} unseen (adversarial) objects, "
           f"{args.n} grasps each")
-    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'depth cm':>10}{'volume cm3':>12}")
+    print("SR: the paper's protocol (an overlapping start is simulated; the physics pushes the hand out);")
+    print(f"strict SR: also failed when the grasp starts over {100 * sim_config.max_initial_penetration:g} cm deep in the object")
+    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'strict SR %':>13}{'depth cm':>10}{'volume cm3':>12}")
     for split, rows in results.items():
         for name, row in rows.items():
-            print(f"{split:<8}{name:<22}{100 * row['success_rate']:>8.1f}{row['penetration_depth_cm']:>10.2f}"
+            print(f"{split:<8}{name:<22}{100 * row['success_rate']:>8.1f}{100 * row['strict_success_rate']:>13.1f}"
+                  f"{row['penetration_depth_cm']:>10.2f}"
                   f"{row['penetration_volume_cm3']:>12.2f}")
         sr, depth = PAPER[split]
-        print(f"{split:<8}{'paper IID-Offline':<22}{sr:>8.1f}{depth:>10.2f}{'':>12}")
+        print(f"{split:<8}{'paper IID-Offline':<22}{sr:>8.1f}{'':>13}{depth:>10.2f}{'':>12}")
+    for split, rows in results.items():
+        for name, row in rows.items():
+            why = ", ".join(f"{k} {v}" for k, v in sorted(row["reasons"].items(), key=lambda kv: -kv[1]))
+            print(f"failures, {split} {name}: {why or 'none'}")
     print(f"({time.perf_counter() - start:.0f} s)")
 
 

@@ -16,13 +16,21 @@ from nicag.rotations import axis_angle_to_matrix, matrix_to_quat
 @dataclass
 class GraspQuality:
     """Metrics of n grasps on one object: success rate, mean penetration depth (cm) and
-    volume (cm^3) as the paper reports them, and why the failures failed."""
+    volume (cm^3) as the paper reports them, and why the failures failed.
+
+    success_rate follows the paper's protocol, where a grasp pose that overlaps the object
+    is simulated like any other and the physics pushes the hand out; strict_success_rate
+    also counts as failed every grasp that starts deeper in the object than the
+    simulation config's `max_initial_penetration` (1 cm by default), the rule of the
+    synthesized data. Both come from the same simulation runs.
+    """
 
     object_name: str
     n: int
     success_rate: float
     penetration_depth_cm: float
     penetration_volume_cm3: float
+    strict_success_rate: float = 0.0
     reasons: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -33,21 +41,25 @@ def evaluate_grasps(hand, obj, grasps: Grasp, sim_config=None, pitch: float = 0.
     """Simulate `grasps` of `hand` on `obj` and measure their penetration."""
     from nicag.contact import ContactEvaluator
     from nicag.objects import as_object
-    from nicag.sim import GraspSimulator
+    from nicag.sim import GraspSimulator, SimConfig
 
     obj = as_object(obj)
+    sim_config = sim_config or SimConfig()
+    limit = sim_config.max_initial_penetration
     flat = Grasp(*(x.reshape(-1, x.shape[-1]).double() for x in (grasps.t, grasps.q, grasps.theta)))
-    results = GraspSimulator(hand, obj, sim_config).evaluate(flat)
+    results = GraspSimulator(hand, obj, sim_config.replace(max_initial_penetration=None)).evaluate(flat)
     contact = ContactEvaluator(hand, obj, pitch=pitch)
     depth = contact.penetration_depth(flat)
     volume = contact.penetration_volume(flat)
-    successes = [r.success for r in results]
+    successes = np.array([r.success for r in results], dtype=bool)
+    shallow = np.array([limit is None or r.initial_penetration <= limit for r in results], dtype=bool)
     return GraspQuality(
         object_name=obj.name,
         n=len(results),
-        success_rate=float(np.mean(successes)) if results else 0.0,
+        success_rate=float(successes.mean()) if results else 0.0,
         penetration_depth_cm=float(np.mean(depth) * 100),
         penetration_volume_cm3=float(np.mean(volume) * 1e6),
+        strict_success_rate=float((successes & shallow).mean()) if results else 0.0,
         reasons=dict(Counter(r.reason for r in results if not r.success)),
     )
 
@@ -106,6 +118,8 @@ def summarize(qualities: list[GraspQuality]) -> dict:
         "objects": len(qualities),
         "grasps": int(sum(q.n for q in qualities)),
         "success_rate": float(np.mean([q.success_rate for q in qualities])),
+        "strict_success_rate": float(np.mean([q.strict_success_rate for q in qualities])),
         "penetration_depth_cm": float(np.mean([q.penetration_depth_cm for q in qualities])),
         "penetration_volume_cm3": float(np.mean([q.penetration_volume_cm3 for q in qualities])),
+        "reasons": dict(sum((Counter(q.reasons) for q in qualities), Counter())),
     }

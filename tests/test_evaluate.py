@@ -29,5 +29,7 @@ def test_evaluate_grasps_reports_rates_and_penetration(dlr):
     assert quality.n == 6 and 0 <= quality.success_rate <= 1
     assert quality.penetration_depth_cm >= 0 and quality.penetration_volume_cm3 >= 0
     assert sum(quality.reasons.values()) == round(6 * (1 - quality.success_rate))
+    assert 0 <= quality.strict_success_rate <= quality.success_rate
     total = summarize([quality, quality])
     assert total["objects"] == 2 and total["grasps"] == 12 and total["success_rate"] == quality.success_rate
+

@@ -125,6 +125,27 @@ def test_a_hand_inside_the_object_is_rejected(simulator):
     assert result.sim_time == 0.0
 
 
+def test_without_an_initial_penetration_limit_the_physics_resolves_the_overlap(dlr, cylinder):
+    # the paper's protocol: an overlapping grasp pose is simulated like any other
+    lenient = GraspSimulator(dlr, cylinder, SimConfig(object_mass=MASS, max_initial_penetration=None))
+    inside = nicag.Grasp(torch.tensor([-0.01, 0.0, -0.04]), torch.tensor([1.0, 0, 0, 0]), torch.tensor(dlr.spec.pregrasp))
+    (result,) = lenient.evaluate(inside)
+    assert result.reason != INITIAL_PENETRATION
+    assert result.initial_penetration > 0.01 and result.sim_time > 0
+
+
+def test_strict_success_fails_a_held_grasp_that_starts_deep_in_the_object(dlr, cylinder):
+    from nicag.evaluate import evaluate_grasps
+
+    g = wrap_grasp()
+    deep = nicag.Grasp(g.t + torch.tensor([0.015, 0.0, 0.0]), g.q, g.theta)  # palm 1.5 cm into the cylinder
+    quality = evaluate_grasps(dlr, cylinder, deep[None], sim_config=SimConfig(object_mass=MASS))
+    assert quality.success_rate == 1.0  # the paper's protocol: the physics pushes the hand out and it holds
+    assert quality.strict_success_rate == 0.0  # but it started deeper than 1 cm
+    shallow = evaluate_grasps(dlr, cylinder, g[None], sim_config=SimConfig(object_mass=MASS))
+    assert shallow.success_rate == shallow.strict_success_rate == 1.0
+
+
 def test_an_unstable_simulation_is_a_failed_result(dlr, cylinder, capfd):
     # servos ringing at up to 1 kHz, integrated in 50 ms steps: the state blows up
     coarse = GraspSimulator(dlr, cylinder, SimConfig(object_mass=MASS, timestep=0.05, servo_bandwidth=1000.0))

@@ -40,7 +40,9 @@ class SimConfig:
     default_effort: float = 1.0  # N m (N) for joints whose URDF gives no effort limit
     weld_timeconst: float = 0.01  # s; stiffness of the wrist's weld to its mocap target
     # ---- protocol ------------------------------------------------------------------
-    max_initial_penetration: float = 0.01  # deeper hand-object overlap at the grasp pose: rejected
+    # deeper hand-object overlap at the grasp pose is rejected before simulating; None lets
+    # the physics resolve it, as the paper's protocol does (generated grasps are judged so)
+    max_initial_penetration: float | None = 0.01
     # pre-grasps tried in order, (wrist backoff along the approach in m, finger opening
     # from the grasp (0) to the hand's open pre-grasp (1)); the first whose approach
     # touches nothing is used, the grasp pose itself when none is clear

@@ -1,7 +1,7 @@
 """The four-step success protocol of the paper, run on one grasp in a compiled scene.
 
 0. place: hand at the grasp pose, kinematically; overlap deeper than
-   max_initial_penetration rejects the grasp.
+   max_initial_penetration rejects the grasp (None: no check, the paper's protocol).
 1. close: object held still, no gravity; the hand starts at a pre-grasp, moves in
    along its approach direction, closes to the grasp's joints driven `squeeze`
    further, and waits until it settles. The pre-grasp is the first of
@@ -108,7 +108,8 @@ class Protocol:
         backoff = opening = 0.0
         penetration = self._place(position, quat, theta)
         try:
-            if penetration > self.config.max_initial_penetration:
+            limit = self.config.max_initial_penetration
+            if limit is not None and penetration > limit:
                 raise _Ended(R.INITIAL_PENETRATION)
             backoff, opening, fingers = self._pregrasp(position, quat, theta)
             self._close(position, quat, theta, backoff, fingers)
