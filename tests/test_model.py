@@ -8,10 +8,11 @@ import torch
 import trimesh
 
 import nicag
+from nicag._fields import replace_checked
 from nicag.errors import CheckpointError, InputError
 from nicag.losses import LossWeights, grasp_loss, learnability, model_loss
 from nicag.model import GraspCVAE, load_checkpoint, make_model_config, save_checkpoint
-from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, random_quaternions
+from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix, random_quaternions
 from nicag.train import SampleSet, TrainConfig, evaluate_loss, train_model
 
 TINY = make_model_config(point_features=32, point_hidden=(16,), hidden=32, blocks=1, latent=4)
@@ -69,8 +70,9 @@ def test_model_overfits_a_tiny_experience(dlr):
     kin = dlr.kinematics(dtype=torch.float32)
     weights = LossWeights(kl=0.01)  # capacity to reconstruct, not the prior's fit
     before = float(evaluate_loss(model, kin, samples, weights).total.mean())
-    history = train_model(model, samples, config=TrainConfig(epochs=250, batch_size=16, early_stop_patience=250,
-                                                             weights=weights), progress=False)
+    # random wrist rotations are harder to memorize than real grasps: a larger first step
+    history = train_model(model, samples, config=TrainConfig(epochs=250, batch_size=16, lr=5e-3,
+                                                             early_stop_patience=250, weights=weights), progress=False)
     after = float(evaluate_loss(model, kin, samples, weights).total.mean())
     assert after < 0.1 * before, (before, after)
     assert len(history) == 250 and history[-1]["train_loss"] < history[0]["train_loss"]
@@ -98,6 +100,25 @@ def test_output_size_follows_the_hand():
     model = GraspCVAE(gripper, TINY)
     assert model.generate(cloud(), 3).theta.shape == (3, 6)
     assert len(model.free_index) == 5
+
+
+@pytest.mark.parametrize("reference", ["grasp_centre", "wrist"])
+def test_grasp_encoding_round_trips_for_each_translation_reference(dlr, reference):
+    model = GraspCVAE(dlr, replace_checked(TINY, translation_reference=reference))
+    grasps = random_grasps(dlr, 8, seed=3)
+    vector = model.grasp_vector(grasps)
+    # the free joints are squashed by a sigmoid: invert it for the decoder's raw output
+    raw = torch.cat([vector[:, :9], torch.logit((vector[:, 9:] + 1) / 2, eps=1e-6)], dim=-1)
+    decoded, rotation = model._decode_vector(raw)
+    assert torch.allclose(decoded.t, grasps.t, atol=1e-5)
+    assert torch.allclose(rotation, quat_to_matrix(grasps.q), atol=1e-5)
+    centre = vector[:, :3] * TINY.translation_scale
+    if reference == "wrist":
+        assert torch.allclose(centre, grasps.t, atol=1e-6)
+    else:  # the grasp centre lies in front of the palm, not at the wrist
+        assert ((centre - grasps.t).norm(dim=-1) > 0.05).all()
+    with pytest.raises(InputError, match="translation_reference must be one of"):
+        make_model_config(translation_reference="elbow")
 
 
 def test_bad_point_clouds_are_refused(dlr):
@@ -131,6 +152,15 @@ def test_checkpoint_round_trip_and_refusals(dlr, tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
 
 
+def test_a_checkpoint_written_before_translation_reference_predicts_the_wrist(dlr, tmp_path):
+    model = GraspCVAE(dlr, replace_checked(TINY, translation_reference="wrist")).eval()
+    path = save_checkpoint(model, tmp_path / "old.pt")
+    payload = torch.load(path, weights_only=True)
+    del payload["config"]["translation_reference"]
+    torch.save(payload, path)
+    assert load_checkpoint(path).config.translation_reference == "wrist"
+
+
 def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path):
     samples = SampleSet(cloud()[None], torch.zeros(24, dtype=torch.long), random_grasps(dlr, 24, seed=4))
     config = TrainConfig(epochs=6, batch_size=8, early_stop_patience=100)
@@ -157,3 +187,22 @@ def test_unknown_config_fields_are_refused_by_name():
         make_model_config(widht=3)
     with pytest.raises(InputError, match="unknown model preset 'huge'"):
         make_model_config("huge")
+
+
+def test_training_augments_batches_but_not_validation(dlr):
+    from nicag.data.augment import Augmentation
+
+    samples = SampleSet(cloud()[None], torch.zeros(16, dtype=torch.long), random_grasps(dlr, 16, seed=6))
+    turned = TrainConfig(epochs=2, batch_size=8, augmentation=Augmentation(rotate=True, rotation_axis=(0.0, 0.0, 1.0)))
+    plain = replace_checked(turned, augmentation=None)
+    runs = []
+    for config in (turned, plain):
+        torch.manual_seed(0)
+        model = GraspCVAE(dlr, TINY)
+        runs.append((model, train_model(model, samples, samples, config, progress=False)))
+    assert runs[0][1][0]["train_loss"] != runs[1][1][0]["train_loss"]  # the batches were turned
+    # validation saw the untouched samples: the best epoch's record is the restored model's loss on them
+    model, history = runs[0]
+    best = min(r["val_total"] for r in history)
+    kin = dlr.kinematics(dtype=torch.float32)
+    assert abs(float(evaluate_loss(model, kin, samples).total.mean()) - best) < 1e-3 * best

@@ -72,8 +72,10 @@ def load_checkpoint(path: str | Path, hand=None):
         raise CheckpointError(
             f"checkpoint {payload['path']} was trained for hand {payload['hand']!r}, not {hand.spec.name!r}"
         )
+    config = dict(payload["config"])
+    config.setdefault("translation_reference", "wrist")  # files written before the field predicted the wrist
     try:
-        model = GraspCVAE(hand, ModelConfig.from_dict(payload["config"]))
+        model = GraspCVAE(hand, ModelConfig.from_dict(config))
         model.load_state_dict(payload["state_dict"])
     except (RuntimeError, NicagError, TypeError) as exc:
         raise CheckpointError(f"checkpoint {payload['path']} does not fit its model: {exc}") from None

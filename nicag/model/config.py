@@ -9,6 +9,9 @@ from nicag._fields import check_field_names, replace_checked
 from nicag.errors import InputError
 
 
+TRANSLATION_REFERENCES = ("grasp_centre", "wrist")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Sizes of the conditional VAE. DVGG's exact widths are not public; `paper` follows
@@ -21,7 +24,11 @@ class ModelConfig:
     hidden: int = 256  # width of the residual MLP blocks
     blocks: int = 2  # residual blocks in the grasp encoder and in the decoder
     latent: int = 8
-    translation_scale: float = 0.1  # metres; wrist translations are predicted in these units
+    translation_scale: float = 0.1  # metres; translations are predicted in these units
+    # the point whose position the network predicts: "grasp_centre" (the hand's grasp
+    # centre, a point between the closed fingertips, so an orientation error does not move
+    # it) or "wrist" (the hand base); the wrist follows from it and the orientation
+    translation_reference: str = "grasp_centre"
     point_scale: float = 0.1  # metres; clouds are divided by this before encoding
 
     def __post_init__(self):
@@ -30,6 +37,9 @@ class ModelConfig:
                 raise InputError(f"ModelConfig.{field} must be positive, got {getattr(self, field)}")
         if self.blocks < 0 or self.translation_scale <= 0 or self.point_scale <= 0:
             raise InputError("ModelConfig: blocks must be >= 0 and scales positive")
+        if self.translation_reference not in TRANSLATION_REFERENCES:
+            raise InputError(f"ModelConfig.translation_reference must be one of {', '.join(TRANSLATION_REFERENCES)}, "
+                             f"got {self.translation_reference!r}")
         object.__setattr__(self, "point_hidden", tuple(int(v) for v in self.point_hidden))
 
     def to_dict(self) -> dict:

@@ -27,11 +27,21 @@ class ModelOutput:
     logvar: torch.Tensor
 
 
+def _reference_point(hand, reference: str) -> np.ndarray:
+    """The point of the hand base frame whose position the network predicts."""
+    if reference == "wrist":
+        return np.zeros(3)
+    from nicag.data.hand_frames import hand_frames
+
+    return np.asarray(hand_frames(hand).centre, dtype=np.float64)
+
+
 class GraspCVAE(nn.Module):
     """q(z | P, g) and p(g | P, z) with a standard normal prior.
 
-    The decoder predicts the wrist translation (in units of `translation_scale`), the
-    orientation in the continuous 6-d representation, and the hand's free joints squashed
+    The decoder predicts where the hand's reference point lies in the object frame (the
+    grasp centre by default, in units of `translation_scale`), the orientation in the
+    continuous 6-d representation, and the hand's free joints squashed
     into their limits; coupled joints are filled in from their sources, so every output
     respects the hand's limits and couplings. The output size comes from the hand spec.
     """
@@ -50,6 +60,9 @@ class GraspCVAE(nn.Module):
         self.register_buffer("upper", torch.tensor(np.asarray(spec.upper), dtype=torch.float32))
         self._couplings = [(spec.index(c.follower), spec.index(c.source), c.multiplier, c.offset) for c in spec.couplings]
         cfg = self.config
+        # the predicted point in the hand base frame (derived from the hand, so not saved)
+        self.register_buffer("reference_point", torch.tensor(_reference_point(self.hand, cfg.translation_reference),
+                                                             dtype=torch.float32), persistent=False)
         grasp_size = 3 + 6 + len(free)
         self.point_encoder = PointNetEncoder(cfg.point_hidden, cfg.point_features)
         self.grasp_encoder = residual_mlp(cfg.point_features + grasp_size, cfg.hidden, cfg.blocks, 2 * cfg.latent)
@@ -75,12 +88,13 @@ class GraspCVAE(nn.Module):
         theta = grasp.theta.index_select(-1, self.free_index)
         lo, hi = self.lower[self.free_index], self.upper[self.free_index]
         scaled = 2 * (theta - lo) / (hi - lo).clamp_min(1e-9) - 1
-        rot6 = matrix_to_rot6d(quat_to_matrix(grasp.q))
-        return torch.cat([grasp.t / self.config.translation_scale, rot6, scaled], dim=-1)
+        rotation = quat_to_matrix(grasp.q)
+        point = grasp.t + rotation @ self.reference_point
+        return torch.cat([point / self.config.translation_scale, matrix_to_rot6d(rotation), scaled], dim=-1)
 
     def _decode_vector(self, raw: torch.Tensor) -> tuple[Grasp, torch.Tensor]:
-        t = raw[..., :3] * self.config.translation_scale
         rotation = rot6d_to_matrix(raw[..., 3:9])
+        t = raw[..., :3] * self.config.translation_scale - rotation @ self.reference_point
         lo, hi = self.lower[self.free_index], self.upper[self.free_index]
         free = lo + (hi - lo) * torch.sigmoid(raw[..., 9:])
         theta = self.lower.expand(raw.shape[:-1] + self.lower.shape).clone()
