@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from nicag.data.augment import Augmentation
 from nicag.errors import InputError
 from nicag.grasp import Grasp
 from nicag.losses import LossWeights, model_loss
@@ -75,14 +76,22 @@ class TrainConfig:
     early_stop_patience: int = 15  # epochs without a better validation loss
     seed: int = 0
     weights: LossWeights = field(default_factory=LossWeights)
+    # applied to every training batch (never to validation): None trains on the data as is
+    augmentation: Augmentation | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+# Turning an object and its grasps together about the vertical leaves the grasp as good as
+# it was (gravity is along -z of the object frame): free extra data for a small stream.
+UPRIGHT_TURNS = Augmentation(max_dropout=0.0, rotate=True, rotation_axis=(0.0, 0.0, 1.0))
+
 TRAIN_PRESETS = {
-    # a quick stream has about 1.5k training samples: small batches give the model enough steps
-    "quick": TrainConfig(epochs=100, batch_size=64, plateau_patience=8, early_stop_patience=20),
+    # a quick stream has about 1.5k training samples: small batches give the model enough
+    # steps, the turns more orientations of its 12 objects; early stopping ends it sooner
+    "quick": TrainConfig(epochs=300, batch_size=64, plateau_patience=8, early_stop_patience=20,
+                         augmentation=UPRIGHT_TURNS),
     "paper": TrainConfig(),
 }
 
@@ -159,6 +168,8 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
             model.train()
             start, total, seen = time.perf_counter(), 0.0, 0
             for batch in train.batches(config.batch_size, generator):
+                if config.augmentation is not None:
+                    batch = config.augmentation(batch, generator)
                 loss = model_loss(model, kinematics, batch.points, batch.grasps, batch.object_index, config.weights)
                 optimizer.zero_grad(set_to_none=True)
                 loss.total.mean().backward()

@@ -70,3 +70,19 @@ def test_augmentation_recipe_on_a_sample_set(dlr):
     assert torch.equal(same.points, samples.points) and torch.equal(same.grasps.t, samples.grasps.t)
     with pytest.raises(Exception):
         point_dropout(samples.points, max_ratio=1.0)
+
+
+def test_rotation_about_the_vertical_keeps_heights(dlr):
+    samples = fake_experience(dlr, m=10).samples("train", dtype=torch.float64)
+    upright = Augmentation(sigma=0.0, max_dropout=0.0, rotate=True, rotation_axis=(0.0, 0.0, 1.0))
+    out = upright(samples, torch.Generator().manual_seed(3))
+    kin = dlr.kinematics(dtype=torch.float64)
+    with torch.no_grad():
+        before, after = kin.surface_points(samples.grasps), kin.surface_points(out.grasps)
+    # every point of the cloud and of the hand keeps its height and its distance from the axis
+    assert torch.allclose(out.points[..., 2], samples.points[..., 2])
+    assert torch.allclose(out.points[..., :2].norm(dim=-1), samples.points[..., :2].norm(dim=-1))
+    assert torch.allclose(after[..., 2], before[..., 2], atol=1e-9)
+    assert not torch.allclose(after, before)
+    with pytest.raises(Exception, match="non-zero 3-vector"):
+        Augmentation(rotate=True, rotation_axis=(0.0, 0.0, 0.0))(samples)

@@ -98,8 +98,20 @@ def rotate_samples(samples, rotations: torch.Tensor):
     return SampleSet(points, samples.object_index.clone(), grasps)
 
 
-def random_rotate(samples, generator: torch.Generator | None = None, per_sample: bool = False):
-    """(SampleSet, rotations): every cloud with its grasps turned by its own random rotation.
+def random_axis_rotations(n: int, axis, generator: torch.Generator | None = None, dtype=torch.float64) -> torch.Tensor:
+    """(n, 3, 3) rotations about one fixed axis, by angles uniform in [0, 2 pi)."""
+    from nicag.rotations import axis_angle_to_matrix
+
+    axis = torch.as_tensor(axis, dtype=dtype)
+    if axis.shape != (3,) or not bool(axis.norm() > 0):
+        raise InputError(f"a rotation axis must be a non-zero 3-vector, got {tuple(axis.tolist())}")
+    angles = torch.rand(int(n), generator=generator, dtype=dtype) * (2 * torch.pi)
+    return axis_angle_to_matrix((axis / axis.norm()).expand(int(n), 3), angles)
+
+
+def random_rotate(samples, generator: torch.Generator | None = None, per_sample: bool = False, axis=None):
+    """(SampleSet, rotations): every cloud with its grasps turned by its own random rotation,
+    uniform on SO(3), or about `axis` only when one is given.
 
     per_sample=True gives every grasp its own rotation and its own copy of the cloud (the
     set then holds one cloud per sample).
@@ -108,26 +120,31 @@ def random_rotate(samples, generator: torch.Generator | None = None, per_sample:
 
     if per_sample:
         samples = SampleSet(samples.points[samples.object_index], torch.arange(len(samples)), samples.grasps)
-    rotations = random_rotations(len(samples.points), generator, dtype=samples.points.dtype)
+    count, dtype = len(samples.points), samples.points.dtype
+    rotations = (random_rotations(count, generator, dtype=dtype) if axis is None
+                 else random_axis_rotations(count, axis, generator, dtype=dtype))
     return rotate_samples(samples, rotations), rotations
 
 
 @dataclass(frozen=True)
 class Augmentation:
     """A recipe applied to a SampleSet: jitter (sigma, clip), point dropout (up to
-    max_dropout; 0 = off) and, with `rotate`, a random rotation of each cloud and its grasps."""
+    max_dropout; 0 = off) and, with `rotate`, a random rotation of each cloud and its grasps:
+    uniform on SO(3), or about `rotation_axis` of the object frame when one is given (about
+    the vertical (0, 0, 1), the turned grasp meets gravity exactly as the original did)."""
 
     sigma: float = DEFAULT_SIGMA
     clip: float = DEFAULT_CLIP
     max_dropout: float = DEFAULT_MAX_DROPOUT
     rotate: bool = False
+    rotation_axis: tuple | None = None
 
     def __call__(self, samples, generator: torch.Generator | None = None):
         """The augmented copy of `samples` (a nicag.train.SampleSet)."""
         from nicag.train import SampleSet
 
         if self.rotate:
-            samples, _ = random_rotate(samples, generator)
+            samples, _ = random_rotate(samples, generator, axis=self.rotation_axis)
         points = samples.points
         if self.max_dropout > 0:
             points = point_dropout(points, self.max_dropout, generator)
