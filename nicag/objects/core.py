@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
@@ -110,7 +112,13 @@ class GraspObject:
 
     def sample_surface(self, count: int, seed: int = 0) -> np.ndarray:
         """(count, 3) points spread evenly over the surface, reproducible for a seed."""
-        points, _ = trimesh.sample.sample_surface_even(self.mesh, int(count), seed=seed)
+        sampler_log = logging.getLogger("trimesh")
+        level = sampler_log.level
+        sampler_log.setLevel(logging.ERROR)  # its "only got k/n samples" is handled just below
+        try:
+            points, _ = trimesh.sample.sample_surface_even(self.mesh, int(count), seed=seed)
+        finally:
+            sampler_log.setLevel(level)
         if len(points) < count:  # even sampling may reject some; top up uniformly
             extra, _ = trimesh.sample.sample_surface(self.mesh, int(count) - len(points), seed=seed)
             points = np.concatenate([points, extra])
