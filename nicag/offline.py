@@ -30,7 +30,7 @@ def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quic
     from nicag.data.storage import open_dataset
     from nicag.model import GraspCVAE, make_model_config, save_checkpoint
     from nicag.plotting import plot_training_curves
-    from nicag.train import TRAIN_PRESETS, evaluate_loss, train_model
+    from nicag.train import TRAIN_PRESETS, evaluate_loss, stalled, train_model
 
     run = Path(run_dir)
     summary_path = run / "summary.json"
@@ -65,6 +65,10 @@ def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quic
         "test_loss_per_experience": per_object,
         "train_config": {k: v for k, v in config.to_dict().items()},
     }
+    if stalled(history):
+        summary["warning"] = (f"training never got below half of its first validation loss "
+                              f"({history[0].get('val_total', history[0]['train_loss']):.1f}): the model stayed near "
+                              f"the mean grasp; train again with another --seed")
     save_checkpoint(model, run / "model.pt", extra={"history": history, "summary": summary})
     plot_training_curves(history, run / "loss.png", title=f"IID-Offline on {Path(data_dir).name}")
     write_text_atomic(summary_path, json.dumps(summary, indent=2))

@@ -96,6 +96,15 @@ TRAIN_PRESETS = {
 }
 
 
+def stalled(history: list[dict], share: float = 0.5) -> bool:
+    """True when training never got below `share` of its first epoch's loss (validation
+    loss when recorded): the model stayed near the mean grasp (see docs/model.md)."""
+    if not history:
+        return False
+    key = "val_total" if "val_total" in history[0] else "train_loss"
+    return min(r[key] for r in history) > share * history[0][key]
+
+
 @torch.no_grad()
 def evaluate_loss(model, kinematics, samples: SampleSet, weights: LossWeights = LossWeights(), batch_size: int = 1024):
     """Per-sample loss terms of `samples` under the model (z = mean of q), as one LossTerms."""

@@ -206,3 +206,12 @@ def test_training_augments_batches_but_not_validation(dlr):
     best = min(r["val_total"] for r in history)
     kin = dlr.kinematics(dtype=torch.float32)
     assert abs(float(evaluate_loss(model, kin, samples).total.mean()) - best) < 1e-3 * best
+
+
+def test_stalled_flags_a_run_that_stayed_near_its_first_loss():
+    from nicag.train import stalled
+
+    learned = [{"train_loss": 400.0, "val_total": 380.0}, {"train_loss": 90.0, "val_total": 60.0}]
+    stuck = [{"train_loss": 400.0, "val_total": 380.0}, {"train_loss": 350.0, "val_total": 345.0}]
+    assert not stalled(learned) and stalled(stuck) and not stalled([])
+    assert stalled([{"train_loss": 10.0}, {"train_loss": 9.0}])  # without validation, the training loss

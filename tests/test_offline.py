@@ -42,6 +42,11 @@ def test_train_cli_writes_a_run_and_is_idempotent(dlr, tmp_path):
     assert len((out / "log.jsonl").read_text().splitlines()) == 3
     model = load_checkpoint(out)
     assert model.config.num_points == 256 and len(model.checkpoint_extra["history"]) == 3
+    from nicag.train import stalled
+
+    # three epochs may or may not leave the mean grasp; the warning says which, on stderr
+    assert ("warning" in summary) == stalled(model.checkpoint_extra["history"])
+    assert ("warning:" in done.stderr) == ("warning" in summary)
     again = run("train", "--data", str(data), "--out", str(out), "--epochs", "3")
     assert again.returncode == 0 and len((out / "log.jsonl").read_text().splitlines()) == 3
 

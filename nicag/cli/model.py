@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 
 def add_parser(sub) -> None:
     train = sub.add_parser("train", help="train the grasp model IID-Offline on a dataset (resumable)")
@@ -28,6 +30,8 @@ def run_train(args) -> int:
     print(f"IID-Offline on {summary['train_samples']} training samples, {summary['epochs_run']} epochs: "
           f"mean test loss {summary['test_loss']:.4f} over {len(summary['test_loss_per_experience'])} experiences")
     print(f"wrote {args.out}/model.pt, log.jsonl, loss.png, summary.json")
+    if summary.get("warning"):
+        print(f"warning: {summary['warning']}", file=sys.stderr)
     return 0
 
 
