@@ -30,7 +30,7 @@ class GraspQuality:
     success_rate: float
     penetration_depth_cm: float
     penetration_volume_cm3: float
-    strict_success_rate: float = 0.0
+    strict_success_rate: float
     reasons: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
