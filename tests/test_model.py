@@ -152,13 +152,67 @@ def test_checkpoint_round_trip_and_refusals(dlr, tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
 
 
-def test_a_checkpoint_written_before_translation_reference_predicts_the_wrist(dlr, tmp_path):
-    model = GraspCVAE(dlr, replace_checked(TINY, translation_reference="wrist")).eval()
+def test_a_checkpoint_written_before_the_newer_fields_predicts_the_wrist_in_the_object_frame(dlr, tmp_path):
+    model = GraspCVAE(dlr, replace_checked(TINY, translation_reference="wrist", canonical_heading=False)).eval()
     path = save_checkpoint(model, tmp_path / "old.pt")
     payload = torch.load(path, weights_only=True)
-    del payload["config"]["translation_reference"]
+    del payload["config"]["translation_reference"], payload["config"]["canonical_heading"]
     torch.save(payload, path)
-    assert load_checkpoint(path).config.translation_reference == "wrist"
+    config = load_checkpoint(path).config
+    assert config.translation_reference == "wrist" and config.canonical_heading is False
+
+
+def turn_about_z(angle: float) -> torch.Tensor:
+    return axis_angle_to_matrix(torch.tensor([0.0, 0.0, 1.0]), torch.tensor(angle))
+
+
+def lopsided_cloud(n=512, seed=0):
+    """A box 12 x 5 x 8 cm with a 3 cm knob on one end: a heading and a preferred side."""
+    box = trimesh.creation.box((0.12, 0.05, 0.08))
+    knob = trimesh.creation.icosphere(radius=0.03).apply_translation((0.07, 0.0, 0.0))
+    points, _ = trimesh.sample.sample_surface(trimesh.util.concatenate([box, knob]), n, seed=seed)
+    return torch.tensor(points, dtype=torch.float32)
+
+
+def test_canonical_heading_follows_the_cloud_when_it_turns():
+    from nicag.model.canonical import upright_frames, upright_headings
+
+    def wrapped(angle):
+        return abs(float(np.angle(np.exp(1j * angle))))
+
+    points = lopsided_cloud()
+    heading = float(upright_headings(points))
+    # the long axis is x; the points trail further out on the side away from the knob
+    assert wrapped(heading - np.pi) < 0.02  # up to sampling noise
+    for angle in (0.4, 2.0, -2.9):
+        turned = points @ turn_about_z(angle).T
+        assert wrapped(float(upright_headings(turned)) - heading - angle) < 1e-3
+        canonical = turned @ upright_frames(turned).transpose(-1, -2)
+        assert torch.allclose(canonical, points @ upright_frames(points).T, atol=1e-5)
+    mirrored = points * torch.tensor([-1.0, 1.0, 1.0])  # the knob on the other side
+    assert wrapped(float(upright_headings(mirrored)) - (np.pi - heading)) < 1e-3
+
+
+@pytest.mark.parametrize("canonical", [True, False])
+def test_a_turned_object_gets_turned_grasps_only_with_canonical_heading(dlr, canonical):
+    model = GraspCVAE(dlr, replace_checked(TINY, canonical_heading=canonical)).eval()
+    points, turn = lopsided_cloud(), turn_about_z(1.1)
+    g = torch.Generator()
+    grasps = model.generate(points, 6, generator=g.manual_seed(2))
+    turned = model.generate(points @ turn.T, 6, generator=g.manual_seed(2))
+    expected_t = grasps.t @ turn.T
+    expected_r = turn @ quat_to_matrix(grasps.q)
+    same = torch.allclose(turned.t, expected_t, atol=1e-4) and torch.allclose(quat_to_matrix(turned.q), expected_r, atol=1e-4)
+    assert same == canonical
+    assert torch.allclose(turned.theta, grasps.theta, atol=1e-4) == canonical
+    # the loss of a turned sample is the loss of the sample
+    target = random_grasps(dlr, 6, seed=5)
+    kin = dlr.kinematics(dtype=torch.float32)
+    index = torch.zeros(6, dtype=torch.long)
+    moved = nicag.Grasp(target.t @ turn.T, matrix_to_quat(turn @ quat_to_matrix(target.q)), target.theta)
+    plain = model_loss(model, kin, points[None], target, index, sample=False).total
+    rotated = model_loss(model, kin, (points @ turn.T)[None], moved, index, sample=False).total
+    assert torch.allclose(plain, rotated, rtol=1e-3) == canonical
 
 
 def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path):

@@ -73,7 +73,9 @@ def load_checkpoint(path: str | Path, hand=None):
             f"checkpoint {payload['path']} was trained for hand {payload['hand']!r}, not {hand.spec.name!r}"
         )
     config = dict(payload["config"])
-    config.setdefault("translation_reference", "wrist")  # files written before the field predicted the wrist
+    # files written before these fields existed predicted the wrist, in the object frame
+    config.setdefault("translation_reference", "wrist")
+    config.setdefault("canonical_heading", False)
     try:
         model = GraspCVAE(hand, ModelConfig.from_dict(config))
         model.load_state_dict(payload["state_dict"])

@@ -30,6 +30,9 @@ class ModelConfig:
     # it) or "wrist" (the hand base); the wrist follows from it and the orientation
     translation_reference: str = "grasp_centre"
     point_scale: float = 0.1  # metres; clouds are divided by this before encoding
+    # work in each cloud's canonical heading (nicag.model.canonical): turning an object
+    # about the vertical turns its generated grasps with it
+    canonical_heading: bool = True
 
     def __post_init__(self):
         for field in ("num_points", "point_features", "hidden", "latent"):

@@ -12,6 +12,7 @@ from torch import nn
 
 from nicag.errors import InputError
 from nicag.grasp import Grasp, as_float_tensor
+from nicag.model.canonical import upright_frames
 from nicag.model.config import ModelConfig
 from nicag.model.layers import PointNetEncoder, residual_mlp
 from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
@@ -75,13 +76,25 @@ class GraspCVAE(nn.Module):
             raise InputError(f"point cloud must have shape (N, 3) or (B, N, 3), got {tuple(points.shape)}")
         return points
 
-    def _features(self, points: torch.Tensor, object_index: torch.Tensor | None) -> torch.Tensor:
-        features = self.point_encoder(points / self.config.point_scale)
-        return features if object_index is None else features.index_select(0, object_index)
+    def _condition(self, points: torch.Tensor, object_index: torch.Tensor | None):
+        """Per-sample cloud features and canonical frames (None without canonical headings).
+
+        With `canonical_heading`, each cloud is turned about z into its canonical frame
+        (nicag.model.canonical) before encoding, and its grasps are encoded and decoded in
+        that frame: the model is then equivariant to turning the object upright.
+        """
+        frames = upright_frames(points) if self.config.canonical_heading else None
+        cloud = points if frames is None else points @ frames.transpose(-1, -2)
+        features = self.point_encoder(cloud / self.config.point_scale)
+        if object_index is not None:
+            features = features.index_select(0, object_index)
+            frames = None if frames is None else frames.index_select(0, object_index)
+        return features, frames
 
     # ---- grasp <-> network vectors ----------------------------------------------------------
-    def grasp_vector(self, grasp: Grasp) -> torch.Tensor:
-        """(B, 9 + free) network encoding of grasps: scaled t, 6-d rotation, joints in [-1, 1]."""
+    def grasp_vector(self, grasp: Grasp, frames: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 9 + free) network encoding of grasps: scaled reference point, 6-d rotation,
+        joints in [-1, 1]; with `frames` (B, 3, 3), expressed in those canonical frames."""
         if grasp.dof != len(self.lower):
             raise InputError(f"grasp has {grasp.dof} joints, hand {self.hand_name!r} has {len(self.lower)}")
         grasp = grasp.to(dtype=self.lower.dtype)
@@ -90,11 +103,17 @@ class GraspCVAE(nn.Module):
         scaled = 2 * (theta - lo) / (hi - lo).clamp_min(1e-9) - 1
         rotation = quat_to_matrix(grasp.q)
         point = grasp.t + rotation @ self.reference_point
+        if frames is not None:
+            point, rotation = (frames @ point[..., None])[..., 0], frames @ rotation
         return torch.cat([point / self.config.translation_scale, matrix_to_rot6d(rotation), scaled], dim=-1)
 
-    def _decode_vector(self, raw: torch.Tensor) -> tuple[Grasp, torch.Tensor]:
+    def _decode_vector(self, raw: torch.Tensor, frames: torch.Tensor | None = None) -> tuple[Grasp, torch.Tensor]:
         rotation = rot6d_to_matrix(raw[..., 3:9])
-        t = raw[..., :3] * self.config.translation_scale - rotation @ self.reference_point
+        point = raw[..., :3] * self.config.translation_scale
+        if frames is not None:  # back from the canonical frames to the object frame
+            back = frames.transpose(-1, -2)
+            point, rotation = (back @ point[..., None])[..., 0], back @ rotation
+        t = point - rotation @ self.reference_point
         lo, hi = self.lower[self.free_index], self.upper[self.free_index]
         free = lo + (hi - lo) * torch.sigmoid(raw[..., 9:])
         theta = self.lower.expand(raw.shape[:-1] + self.lower.shape).clone()
@@ -104,16 +123,18 @@ class GraspCVAE(nn.Module):
         return Grasp(t, matrix_to_quat(rotation), theta), rotation
 
     # ---- the model ------------------------------------------------------------------------
-    def encode(self, points, grasp: Grasp, object_index=None) -> tuple[torch.Tensor, torch.Tensor]:
-        """(mu, logvar) of q(z | P, g), each (B, latent)."""
-        features = self._features(self._points(points), object_index)
-        stats = self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp)], dim=-1))
+    def _posterior(self, features, frames, grasp: Grasp) -> tuple[torch.Tensor, torch.Tensor]:
+        stats = self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp, frames)], dim=-1))
         mu, logvar = stats.chunk(2, dim=-1)
         return mu, logvar.clamp(-12, 8)
 
+    def encode(self, points, grasp: Grasp, object_index=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, logvar) of q(z | P, g), each (B, latent)."""
+        return self._posterior(*self._condition(self._points(points), object_index), grasp)
+
     def decode(self, points, z: torch.Tensor, object_index=None) -> ModelOutput:
-        features = self._features(self._points(points), object_index)
-        grasp, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)))
+        features, frames = self._condition(self._points(points), object_index)
+        grasp, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)), frames)
         zeros = torch.zeros_like(z)
         return ModelOutput(grasp, rotation, zeros, zeros)
 
@@ -121,14 +142,11 @@ class GraspCVAE(nn.Module):
         """Encode (P, g), draw z (the mean unless sampling; sampling by default in training
         mode), and decode. With object_index, points holds one cloud per object (O, N, 3)
         and object_index (B,) picks each grasp's cloud, so each cloud is encoded once."""
-        points = self._points(points)
-        features = self._features(points, object_index)
-        stats = self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp)], dim=-1))
-        mu, logvar = stats.chunk(2, dim=-1)
-        logvar = logvar.clamp(-12, 8)
+        features, frames = self._condition(self._points(points), object_index)
+        mu, logvar = self._posterior(features, frames, grasp)
         sample = self.training if sample is None else sample
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp() if sample else mu
-        decoded, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)))
+        decoded, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)), frames)
         return ModelOutput(decoded, rotation, mu, logvar)
 
     @torch.no_grad()
@@ -148,10 +166,12 @@ class GraspCVAE(nn.Module):
         clouds = points[None] if single else points
         if int(n) < 1:
             raise InputError(f"n must be at least 1, got {n}")
-        features = self._features(clouds, None)
         if not temperature > 0:
             raise InputError(f"temperature must be positive, got {temperature}")
+        features, frames = self._condition(clouds, None)
         z = torch.randn(len(clouds), int(n), self.config.latent, generator=generator, dtype=features.dtype) * temperature
         inputs = torch.cat([features[:, None].expand(-1, int(n), -1), z.to(features.device)], dim=-1)
-        grasp, _ = self._decode_vector(self.decoder(inputs))
+        if frames is not None:
+            frames = frames[:, None].expand(-1, int(n), -1, -1)
+        grasp, _ = self._decode_vector(self.decoder(inputs), frames)
         return grasp[0] if single else grasp
