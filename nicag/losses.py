@@ -29,7 +29,8 @@ class LossWeights:
     The KL weight trades reconstruction against how well prior samples land on real
     grasps: on the quick household stream, generated grasps of a wrist-predicting model
     (100 epochs, strict rule) held 9%, 28%, 42% and 45% of the time with 0.01, 0.5, 1
-    and 2; with the grasp-centre model, 4 did no better than 2 (benchmarks/README.md)."""
+    and 2; with the grasp-centre model, 4 did no better than 2, and with the canonical
+    heading 3 did no better than 2 over three training seeds (benchmarks/README.md)."""
 
     vertices: float = 1e4  # per m^2: (1 cm)^2 -> 1
     joints: float = 10.0  # per rad: 0.1 rad -> 1
