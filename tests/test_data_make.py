@@ -80,6 +80,14 @@ def test_objects_with_too_few_grasps_are_skipped_and_recorded(objects, tmp_path)
 
 
 @pytest.mark.slow
+def _recorded(folder) -> int:
+    """Experiences the manifest in `folder` lists so far (0 before it exists)."""
+    try:
+        return len(json.loads((folder / "manifest.json").read_text()).get("experiences", []))
+    except (OSError, ValueError):
+        return 0
+
+
 def test_a_killed_cli_run_resumes_to_the_same_dataset(tmp_path):
     meshes = tmp_path / "meshes"
     meshes.mkdir()
@@ -93,7 +101,8 @@ def test_a_killed_cli_run_resumes_to_the_same_dataset(tmp_path):
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.time() + 120
-        while not list((killed / "objects").glob("*.npz")) and time.time() < deadline and process.poll() is None:
+        # kill once the manifest records a finished object (its file is written just before)
+        while not _recorded(killed) and time.time() < deadline and process.poll() is None:
             time.sleep(0.05)
         assert process.poll() is None, "the run ended before it could be killed"
     finally:
