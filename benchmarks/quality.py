@@ -3,9 +3,11 @@ object, simulated with the success protocol and measured for penetration, on see
 (the dataset's, household) and unseen ones (adversarial), side by side with the dataset's
 own grasps and with random wrist poses around each object.
 
-    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20]
+    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20] [--render DIR]
 
 DATA is a dataset folder (`nicag data make`), RUN a run folder of `nicag train` on it.
+With --render, the generated grasps of the first few seen and unseen objects are drawn
+after simulation, each captioned with its verdict, into DIR/<seen|unseen>_<object>.png.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ def main() -> None:
     parser.add_argument("-n", type=int, default=20, help="grasps per object (the paper: 20)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--temperature", type=float, default=1.0, help="prior scale when generating")
+    parser.add_argument("--render", metavar="DIR", help="draw simulated generated grasps into this folder")
+    parser.add_argument("--render-objects", type=int, default=3, help="objects per split to draw")
+    parser.add_argument("--render-grasps", type=int, default=8, help="grasps per object to draw")
     args = parser.parse_args()
 
     from nicag.data.storage import open_dataset
@@ -82,7 +87,27 @@ def main() -> None:
         for name, row in rows.items():
             why = ", ".join(f"{k} {v}" for k, v in sorted(row["reasons"].items(), key=lambda kv: -kv[1]))
             print(f"failures, {split} {name}: {why or 'none'}")
+    if args.render:
+        for split, objects in (("seen", seen), ("unseen", unseen)):
+            for path in render_generated(model, hand, objects[: args.render_objects], args, sim_config, split):
+                print(f"wrote {path}")
     print(f"({time.perf_counter() - start:.0f} s)")
+
+
+def render_generated(model, hand, objects, args, sim_config, split):
+    """The grasps rows_for scored (same seeds), simulated and drawn, one PNG per object."""
+    from pathlib import Path
+
+    from nicag.sim.render import render_grasps
+
+    folder = Path(args.render)
+    folder.mkdir(parents=True, exist_ok=True)
+    for k, obj in enumerate(objects):
+        grasps = generate_grasps(model, obj, n=args.n, seed=args.seed + k, temperature=args.temperature)
+        name = obj.name.replace("/", "_")
+        # the paper's protocol, as evaluate_grasps simulates it: an overlapping start is run
+        yield render_grasps(hand, obj, grasps[: args.render_grasps], folder / f"{split}_{name}.png",
+                            simulate=True, config=sim_config.replace(max_initial_penetration=None))
 
 
 if __name__ == "__main__":
