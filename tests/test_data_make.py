@@ -79,7 +79,6 @@ def test_objects_with_too_few_grasps_are_skipped_and_recorded(objects, tmp_path)
     assert skipped[0]["name"] == "household/sphere_00" and skipped[0]["attempts"] == 3 and "fewer than 5" in skipped[0]["reason"]
 
 
-@pytest.mark.slow
 def _recorded(folder) -> int:
     """Experiences the manifest in `folder` lists so far (0 before it exists)."""
     try:
@@ -88,6 +87,7 @@ def _recorded(folder) -> int:
         return 0
 
 
+@pytest.mark.slow
 def test_a_killed_cli_run_resumes_to_the_same_dataset(tmp_path):
     meshes = tmp_path / "meshes"
     meshes.mkdir()

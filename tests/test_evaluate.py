@@ -32,4 +32,3 @@ def test_evaluate_grasps_reports_rates_and_penetration(dlr):
     assert 0 <= quality.strict_success_rate <= quality.success_rate
     total = summarize([quality, quality])
     assert total["objects"] == 2 and total["grasps"] == 12 and total["success_rate"] == quality.success_rate
-

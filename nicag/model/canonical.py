@@ -29,8 +29,8 @@ def upright_headings(points: torch.Tensor) -> torch.Tensor:
 def upright_frames(points: torch.Tensor) -> torch.Tensor:
     """(..., N, 3) clouds -> (..., 3, 3) rotations C about z taking each cloud's object
     frame to its canonical one (p_canonical = C p)."""
+    from nicag.rotations import axis_angle_to_matrix
+
     heading = upright_headings(points)
-    c, s = heading.cos(), heading.sin()
-    zero, one = torch.zeros_like(c), torch.ones_like(c)
-    rows = (c, s, zero, -s, c, zero, zero, zero, one)  # Rz(-heading)
-    return torch.stack(rows, -1).reshape(heading.shape + (3, 3)).to(points.dtype)
+    vertical = torch.tensor([0.0, 0.0, 1.0], dtype=heading.dtype, device=heading.device).expand(heading.shape + (3,))
+    return axis_angle_to_matrix(vertical, -heading).to(points.dtype)
