@@ -119,6 +119,8 @@ def test_grasp_encoding_round_trips_for_each_translation_reference(dlr, referenc
         assert ((centre - grasps.t).norm(dim=-1) > 0.05).all()
     with pytest.raises(InputError, match="translation_reference must be one of"):
         make_model_config(translation_reference="elbow")
+    with pytest.raises(InputError, match="canonical_heading must be true or false, got 'yes'"):
+        make_model_config(canonical_heading="yes")
 
 
 def test_bad_point_clouds_are_refused(dlr):

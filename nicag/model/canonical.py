@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from nicag.rotations import axis_angle_to_matrix
+
 
 def upright_headings(points: torch.Tensor) -> torch.Tensor:
     """(..., N, 3) clouds -> (...,) heading angles (rad) of their horizontal principal axis."""
@@ -29,8 +31,6 @@ def upright_headings(points: torch.Tensor) -> torch.Tensor:
 def upright_frames(points: torch.Tensor) -> torch.Tensor:
     """(..., N, 3) clouds -> (..., 3, 3) rotations C about z taking each cloud's object
     frame to its canonical one (p_canonical = C p)."""
-    from nicag.rotations import axis_angle_to_matrix
-
     heading = upright_headings(points)
     vertical = torch.tensor([0.0, 0.0, 1.0], dtype=heading.dtype, device=heading.device).expand(heading.shape + (3,))
     return axis_angle_to_matrix(vertical, -heading).to(points.dtype)

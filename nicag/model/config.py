@@ -43,6 +43,8 @@ class ModelConfig:
         if self.translation_reference not in TRANSLATION_REFERENCES:
             raise InputError(f"ModelConfig.translation_reference must be one of {', '.join(TRANSLATION_REFERENCES)}, "
                              f"got {self.translation_reference!r}")
+        if not isinstance(self.canonical_heading, bool):
+            raise InputError(f"ModelConfig.canonical_heading must be true or false, got {self.canonical_heading!r}")
         object.__setattr__(self, "point_hidden", tuple(int(v) for v in self.point_hidden))
 
     def to_dict(self) -> dict:
