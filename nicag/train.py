@@ -10,6 +10,7 @@ import copy
 import json
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from nicag.data.augment import Augmentation
 from nicag.errors import InputError
 from nicag.grasp import Grasp
 from nicag.losses import LossWeights, model_loss
+from nicag.weight_average import WeightAverage
 
 
 @dataclass
@@ -78,6 +80,9 @@ class TrainConfig:
     weights: LossWeights = field(default_factory=LossWeights)
     # applied to every training batch (never to validation): None trains on the data as is
     augmentation: Augmentation | None = None
+    # decay of an exponential moving average of the weights (nicag.weight_average), which
+    # is what validation judges and what training returns; None uses the last step's weights
+    weight_average: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -141,7 +146,8 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
     """Train in place; return one record per epoch (also appended to `log_path` as JSON lines).
 
     The best weights by validation loss (training loss without a validation set) are
-    restored at the end. With `resume_path`, the whole training state is written there
+    restored at the end; with `config.weight_average`, those are the averaged weights.
+    With `resume_path`, the whole training state is written there
     after every epoch, and a run that finds it continues from it: a killed run loses at
     most the epoch it was in.
     """
@@ -156,6 +162,7 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
+    average = WeightAverage(model, config.weight_average) if config.weight_average is not None else None
     best, best_state, stale, history, first = math.inf, None, 0, [], 0
     resume_path = Path(resume_path) if resume_path else None
     if resume_path is not None and resume_path.exists():
@@ -166,6 +173,8 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
         generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])  # the VAE's sampling noise
         best, best_state, stale, history = state["best"], state["best_state"], state["stale"], state["history"]
+        if average is not None and state.get("weight_average") is not None:
+            average.load_state_dict(state["weight_average"])
         first = len(history)
     log = open(log_path, "a") if log_path else None
     bar = tqdm(range(first, config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True,
@@ -183,12 +192,15 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
                 optimizer.zero_grad(set_to_none=True)
                 loss.total.mean().backward()
                 optimizer.step()
+                if average is not None:
+                    average.update(model)
                 total += float(loss.total.detach().sum())
                 seen += len(batch)
             record = {"epoch": epoch + 1, "train_loss": total / seen, "lr": optimizer.param_groups[0]["lr"]}
             monitored = record["train_loss"]
             if val is not None and len(val):
-                terms = evaluate_loss(model, kinematics, val, config.weights)
+                with average.applied(model) if average is not None else nullcontext():
+                    terms = evaluate_loss(model, kinematics, val, config.weights)
                 record.update({f"val_{k}": v for k, v in terms.mean().items()})
                 monitored = record["val_total"]
             record["seconds"] = time.perf_counter() - start
@@ -199,14 +211,16 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
                 log.flush()
             bar.set_postfix(loss=f"{monitored:.3f}", lr=f"{record['lr']:.0e}")
             if monitored < best - 1e-9:
-                best, best_state, stale = monitored, copy.deepcopy(model.state_dict()), 0
+                kept = average.state if average is not None else model.state_dict()
+                best, best_state, stale = monitored, copy.deepcopy(kept), 0
             else:
                 stale += 1
             if resume_path is not None:
                 _save_state(resume_path, model=model.state_dict(), optimizer=optimizer.state_dict(),
                             scheduler=scheduler.state_dict(), generator=generator.get_state(),
                             torch_rng=torch.get_rng_state(), best=best,
-                            best_state=best_state, stale=stale, history=history)
+                            best_state=best_state, stale=stale, history=history,
+                            weight_average=average.state_dict() if average is not None else None)
     finally:
         if log:
             log.close()

@@ -12,23 +12,9 @@ from nicag._fields import replace_checked
 from nicag.errors import CheckpointError, InputError
 from nicag.losses import LossWeights, grasp_loss, learnability, model_loss
 from nicag.model import GraspCVAE, load_checkpoint, make_model_config, save_checkpoint
-from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix, random_quaternions
+from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix
 from nicag.train import SampleSet, TrainConfig, evaluate_loss, train_model
-
-TINY = make_model_config(point_features=32, point_hidden=(16,), hidden=32, blocks=1, latent=4)
-
-
-def random_grasps(hand, n, seed=0, dtype=torch.float32):
-    rng = np.random.default_rng(seed)
-    theta = hand.spec.couple(rng.uniform(hand.spec.lower, hand.spec.upper, (n, hand.spec.dof)))
-    q = random_quaternions(n, torch.Generator().manual_seed(seed), dtype=torch.float64)
-    t = torch.tensor(rng.normal(scale=0.08, size=(n, 3)))
-    return nicag.Grasp(t, q, torch.tensor(theta)).to(dtype=dtype)
-
-
-def cloud(n=256, seed=0):
-    points, _ = trimesh.sample.sample_surface(trimesh.creation.cylinder(radius=0.04, height=0.15), n, seed=seed)
-    return torch.tensor(points, dtype=torch.float32)
+from model_helpers import TINY, cloud, random_grasps
 
 
 def test_loss_is_zero_for_a_perfect_reconstruction_and_grows_with_each_error(dlr):
@@ -217,9 +203,10 @@ def test_a_turned_object_gets_turned_grasps_only_with_canonical_heading(dlr, can
     assert torch.allclose(plain, rotated, rtol=1e-3) == canonical
 
 
-def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path):
+@pytest.mark.parametrize("average", [None, 0.9])
+def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path, average):
     samples = SampleSet(cloud()[None], torch.zeros(24, dtype=torch.long), random_grasps(dlr, 24, seed=4))
-    config = TrainConfig(epochs=6, batch_size=8, early_stop_patience=100)
+    config = TrainConfig(epochs=6, batch_size=8, early_stop_patience=100, weight_average=average)
     torch.manual_seed(5)
     straight = GraspCVAE(dlr, TINY)
     start = {k: v.clone() for k, v in straight.state_dict().items()}
@@ -228,8 +215,8 @@ def test_interrupted_training_resumes_to_the_same_model(dlr, tmp_path):
     resumed = GraspCVAE(dlr, TINY)
     resumed.load_state_dict(start)
     state = tmp_path / "state.pt"
-    train_model(resumed, samples, samples, TrainConfig(epochs=3, batch_size=8, early_stop_patience=100),
-                progress=False, resume_path=state)  # "killed" after 3 epochs
+    train_model(resumed, samples, samples, replace_checked(config, epochs=3), progress=False,
+                resume_path=state)  # "killed" after 3 epochs
     again = GraspCVAE(dlr, TINY)
     again.load_state_dict(start)
     history = train_model(again, samples, samples, config, progress=False, resume_path=state)
