@@ -6,7 +6,7 @@ Per sample (all terms reported separately, in SI units, weights below):
       + lambda_theta * mean_j |theta'_j - theta_j|       joint angles, L1
       + lambda_t * |t' - t|^2                            wrist translation
       + lambda_r * |R' - R|_F^2                          wrist rotation matrix
-      + lambda_kl * KL(q(z | P, g) || N(0, I))
+      + lambda_kl * KL(q(z | P, g) || p(z))      p(z) = N(0, I), or p(z | P) when learned
 
 V are the posed surface points of `HandKinematics.surface_points`, in the object frame,
 so the first term couples wrist pose and joints the way the hand's shape does.
@@ -75,11 +75,14 @@ def grasp_loss(
     logvar: torch.Tensor | None = None,
     weights: LossWeights = LossWeights(),
     predicted_rotation: torch.Tensor | None = None,
+    prior_mu: torch.Tensor | None = None,
+    prior_logvar: torch.Tensor | None = None,
 ) -> LossTerms:
     """Per-sample loss of predicted against target grasps (both (B,) batches).
 
     `predicted_rotation` (B, 3, 3), when the model has it, avoids a round trip through
-    the quaternion. Without mu and logvar the KL term is zero.
+    the quaternion. Without mu and logvar the KL term is zero; it is taken against
+    N(prior_mu, exp(prior_logvar)) when those are given, else against N(0, I).
     """
     dtype = kinematics.dtype
     predicted, target = predicted.to(dtype=dtype), target.to(dtype=dtype)
@@ -92,8 +95,10 @@ def grasp_loss(
     rotation = weights.rotation * (r_pred - quat_to_matrix(target.q)).square().sum((-1, -2))
     if mu is None:
         kl = torch.zeros_like(joints)
-    else:
+    elif prior_mu is None:
         kl = weights.kl * kl_to_standard_normal(mu.to(dtype), logvar.to(dtype))
+    else:
+        kl = weights.kl * kl_between(mu.to(dtype), logvar.to(dtype), prior_mu.to(dtype), prior_logvar.to(dtype))
     return LossTerms(vertices + joints + translation + rotation + kl, vertices, joints, translation, rotation, kl)
 
 
@@ -101,7 +106,8 @@ def model_loss(model, kinematics, points, grasp: Grasp, object_index=None, weigh
                sample: bool | None = None) -> LossTerms:
     """Run the model on (P, g) and score its reconstruction: the loss every figure reports."""
     out = model(points, grasp, object_index=object_index, sample=sample)
-    return grasp_loss(kinematics, out.grasp, grasp, out.mu, out.logvar, weights, out.rotation)
+    return grasp_loss(kinematics, out.grasp, grasp, out.mu, out.logvar, weights, out.rotation, out.prior_mu,
+                      out.prior_logvar)
 
 
 def learnability(loss: torch.Tensor) -> torch.Tensor:

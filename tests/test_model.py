@@ -39,14 +39,49 @@ def test_loss_is_zero_for_a_perfect_reconstruction_and_grows_with_each_error(dlr
     assert torch.allclose(learnability(exact.total), torch.ones(8, dtype=torch.float64))
 
 
-def test_gradients_reach_every_parameter(dlr):
-    model = GraspCVAE(dlr, TINY)
+@pytest.mark.parametrize("prior", ["standard", "learned"])
+def test_gradients_reach_every_parameter(dlr, prior):
+    torch.manual_seed(0)
+    model = GraspCVAE(dlr, replace_checked(TINY, prior=prior))
+    if model.prior_net is not None:  # its zero-initialised output layer blocks the layers below at the start
+        torch.nn.init.normal_(model.prior_net[-1].weight, std=0.01)
     kin = dlr.kinematics(dtype=torch.float32)
     grasps = random_grasps(dlr, 6)
-    loss = model_loss(model, kin, cloud()[None].expand(2, -1, -1), grasps, torch.tensor([0, 1] * 3))
+    loss = model_loss(model, kin, torch.stack([cloud(), cloud(seed=1)]), grasps, torch.tensor([0, 1] * 3))
     loss.total.mean().backward()
     missing = [name for name, p in model.named_parameters() if p.grad is None or float(p.grad.abs().sum()) == 0]
     assert not missing
+    assert (model.prior_net is not None) == (prior == "learned")
+
+
+def test_a_learned_prior_starts_standard_and_is_what_kl_and_generation_use(dlr, tmp_path):
+    torch.manual_seed(0)
+    model = GraspCVAE(dlr, replace_checked(TINY, prior="learned")).eval()
+    standard = GraspCVAE(dlr, TINY).eval()
+    standard.load_state_dict({k: v for k, v in model.state_dict().items() if not k.startswith("prior_net.")})
+    kin = dlr.kinematics(dtype=torch.float32)
+    grasps, index = random_grasps(dlr, 4), torch.zeros(4, dtype=torch.long)
+    # zero-initialised output layer: p(z | P) = N(0, I), so the KL is the standard one
+    kl = model_loss(model, kin, cloud()[None], grasps, index, sample=False).kl
+    assert torch.allclose(kl, model_loss(standard, kin, cloud()[None], grasps, index, sample=False).kl)
+    with torch.no_grad():  # a prior with a shifted mean and almost no spread
+        model.prior_net[-1].bias.copy_(torch.cat([torch.full((TINY.latent,), 2.0), torch.full((TINY.latent,), -12.0)]))
+    shifted = model_loss(model, kin, cloud()[None], grasps, index, sample=False).kl
+    assert (shifted > kl).all()
+    generated = model.generate(cloud(), 5, generator=torch.Generator().manual_seed(0))
+
+    @torch.no_grad()
+    def distance_to_decoded(z_value):
+        z = torch.full((5, TINY.latent), z_value)
+        decoded = model.decode(cloud()[None], z, torch.zeros(5, dtype=torch.long)).grasp
+        return float((generated.theta - decoded.theta).abs().max())
+
+    assert distance_to_decoded(2.0) < 0.01 * distance_to_decoded(0.0)  # drawn at the prior's mean, not around 0
+    loaded = load_checkpoint(save_checkpoint(model, tmp_path / "learned.pt"))
+    assert loaded.config.prior == "learned"
+    assert torch.equal(loaded.generate(cloud(), 5, generator=torch.Generator().manual_seed(0)).theta, generated.theta)
+    with pytest.raises(InputError, match="ModelConfig.prior must be one of standard, learned, got 'flat'"):
+        replace_checked(TINY, prior="flat")
 
 
 def test_model_overfits_a_tiny_experience(dlr):

@@ -10,6 +10,7 @@ from nicag.errors import InputError
 
 
 TRANSLATION_REFERENCES = ("grasp_centre", "wrist")
+PRIORS = ("standard", "learned")
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,9 @@ class ModelConfig:
     # work in each cloud's canonical heading (nicag.model.canonical): turning an object
     # about the vertical turns its generated grasps with it
     canonical_heading: bool = True
+    # p(z): "standard" (N(0, I), as DVGG) or "learned" (N(mu(P), sigma(P)) from the cloud's
+    # features, the conditional prior of the original CVAE): the KL term and generation use it
+    prior: str = "standard"
 
     def __post_init__(self):
         for field in ("num_points", "point_features", "hidden", "latent"):
@@ -43,6 +47,8 @@ class ModelConfig:
         if self.translation_reference not in TRANSLATION_REFERENCES:
             raise InputError(f"ModelConfig.translation_reference must be one of {', '.join(TRANSLATION_REFERENCES)}, "
                              f"got {self.translation_reference!r}")
+        if self.prior not in PRIORS:
+            raise InputError(f"ModelConfig.prior must be one of {', '.join(PRIORS)}, got {self.prior!r}")
         if not isinstance(self.canonical_heading, bool):
             raise InputError(f"ModelConfig.canonical_heading must be true or false, got {self.canonical_heading!r}")
         object.__setattr__(self, "point_hidden", tuple(int(v) for v in self.point_hidden))

@@ -26,6 +26,9 @@ class ModelOutput:
     rotation: torch.Tensor  # (B, 3, 3), the decoder's rotation before conversion to q
     mu: torch.Tensor
     logvar: torch.Tensor
+    # p(z | P) of a learned prior; None for the standard normal one
+    prior_mu: torch.Tensor | None = None
+    prior_logvar: torch.Tensor | None = None
 
 
 def _reference_point(hand, reference: str) -> np.ndarray:
@@ -68,6 +71,12 @@ class GraspCVAE(nn.Module):
         self.point_encoder = PointNetEncoder(cfg.point_hidden, cfg.point_features)
         self.grasp_encoder = residual_mlp(cfg.point_features + grasp_size, cfg.hidden, cfg.blocks, 2 * cfg.latent)
         self.decoder = residual_mlp(cfg.point_features + cfg.latent, cfg.hidden, cfg.blocks, grasp_size)
+        self.prior_net = None
+        if cfg.prior == "learned":
+            self.prior_net = residual_mlp(cfg.point_features, cfg.hidden, 1, 2 * cfg.latent)
+            final = self.prior_net[-1]
+            nn.init.zeros_(final.weight)  # starts as N(0, I)
+            nn.init.zeros_(final.bias)
 
     # ---- input checks ------------------------------------------------------------------
     def _points(self, points) -> torch.Tensor:
@@ -128,6 +137,13 @@ class GraspCVAE(nn.Module):
         mu, logvar = stats.chunk(2, dim=-1)
         return mu, logvar.clamp(-12, 8)
 
+    def _prior(self, features) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, None]:
+        """(mu, logvar) of p(z | P) for a learned prior, (None, None) for N(0, I)."""
+        if self.prior_net is None:
+            return None, None
+        mu, logvar = self.prior_net(features).chunk(2, dim=-1)
+        return mu, logvar.clamp(-12, 8)
+
     def encode(self, points, grasp: Grasp, object_index=None) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of q(z | P, g), each (B, latent)."""
         return self._posterior(*self._condition(self._points(points), object_index), grasp)
@@ -147,7 +163,7 @@ class GraspCVAE(nn.Module):
         sample = self.training if sample is None else sample
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp() if sample else mu
         decoded, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)), frames)
-        return ModelOutput(decoded, rotation, mu, logvar)
+        return ModelOutput(decoded, rotation, mu, logvar, *self._prior(features))
 
     @torch.no_grad()
     def reconstruct(self, points, grasp: Grasp, object_index=None) -> Grasp:
@@ -170,7 +186,11 @@ class GraspCVAE(nn.Module):
             raise InputError(f"temperature must be positive, got {temperature}")
         features, frames = self._condition(clouds, None)
         z = torch.randn(len(clouds), int(n), self.config.latent, generator=generator, dtype=features.dtype) * temperature
-        inputs = torch.cat([features[:, None].expand(-1, int(n), -1), z.to(features.device)], dim=-1)
+        z = z.to(features.device)
+        prior_mu, prior_logvar = self._prior(features)
+        if prior_mu is not None:
+            z = prior_mu[:, None] + (0.5 * prior_logvar[:, None]).exp() * z
+        inputs = torch.cat([features[:, None].expand(-1, int(n), -1), z], dim=-1)
         if frames is not None:
             frames = frames[:, None].expand(-1, int(n), -1, -1)
         grasp, _ = self._decode_vector(self.decoder(inputs), frames)
