@@ -3,11 +3,14 @@ object, simulated with the success protocol and measured for penetration, on see
 (the dataset's, household) and unseen ones (adversarial), side by side with the dataset's
 own grasps and with random wrist poses around each object.
 
-    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20] [--render DIR]
+    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20] [--oversample K] [--render DIR]
 
 DATA is a dataset folder (`nicag data make`), RUN a run folder of `nicag train` on it.
 With --render, the generated grasps of the first few seen and unseen objects are drawn
 after simulation, each captioned with its verdict, into DIR/<seen|unseen>_<object>.png.
+"generated" grasps are drawn as `nicag generate` draws them (K codes per grasp, the most
+self-consistent kept); when K > 1 the row "every draw" shows the same model with K = 1.
+"spread" is the mean distance between the wrists of two grasps of one object.
 """
 
 from __future__ import annotations
@@ -19,27 +22,35 @@ import torch
 
 from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
 from nicag.model import load_checkpoint
+from nicag.model.cvae import DEFAULT_OVERSAMPLE
 from nicag.model.generate import generate_grasps
 
 PAPER = {"seen": (62.0, 0.64), "unseen": (73.0, 0.56)}  # IID-Offline, SR % and depth cm: YCB, EGAD!
 
 
-def rows_for(model, hand, objects, n, seed, sim_config, temperature, dataset_grasps=None):
-    rows = {"generated": [], "random wrist": []}
+def rows_for(model, hand, objects, n, seed, sim_config, temperature, oversample, dataset_grasps=None):
+    draws = {"generated": oversample, **({"every draw": 1} if oversample > 1 else {})}
+    rows = {name: [] for name in draws} | {"random wrist": []}
     if dataset_grasps is not None:
         rows["dataset (test split)"] = []
+    spreads = {name: [] for name in rows}
+
+    def score(name, obj, grasps):
+        rows[name].append(evaluate_grasps(hand, obj, grasps, sim_config=sim_config))
+        spreads[name].append(wrist_spread_cm(grasps))
+
     for k, obj in enumerate(objects):
-        rows["generated"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k,
-                                                                                 temperature=temperature),
-                                                 sim_config=sim_config))
-        rows["random wrist"].append(evaluate_grasps(hand, obj, random_wrist_grasps(hand, obj, n, seed=seed + k),
-                                                    sim_config=sim_config))
+        for name, count in draws.items():
+            score(name, obj, generate_grasps(model, obj, n=n, seed=seed + k, temperature=temperature, oversample=count))
+        score("random wrist", obj, random_wrist_grasps(hand, obj, n, seed=seed + k))
         if dataset_grasps is not None:
-            g = dataset_grasps[k]
-            rows["dataset (test split)"].append(evaluate_grasps(hand, obj, g[: n], sim_config=sim_config))
-    return {name: summarize(q) for name, q in rows.items()}
+            score("dataset (test split)", obj, dataset_grasps[k][: n])
+    return {name: summarize(q) | {"wrist_spread_cm": sum(spreads[name]) / len(spreads[name])} for name, q in rows.items()}
 
 
+def wrist_spread_cm(grasps) -> float:
+    """Mean distance between the wrists of two of an object's grasps, in cm: how varied they are."""
+    return 100 * float(torch.pdist(grasps.t.double()).mean()) if len(grasps) > 1 else 0.0
 
 
 def main() -> None:
@@ -50,6 +61,8 @@ def main() -> None:
     parser.add_argument("-n", type=int, default=20, help="grasps per object (the paper: 20)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--temperature", type=float, default=1.0, help="prior scale when generating")
+    parser.add_argument("--oversample", type=int, default=DEFAULT_OVERSAMPLE,
+                        help=f"codes drawn per generated grasp, the most self-consistent kept (default {DEFAULT_OVERSAMPLE})")
     parser.add_argument("--render", metavar="DIR", help="draw simulated generated grasps into this folder")
     parser.add_argument("--render-objects", type=int, default=3, help="objects per split to draw")
     parser.add_argument("--render-grasps", type=int, default=8, help="grasps per object to draw")
@@ -68,21 +81,22 @@ def main() -> None:
     tests = [e.grasps_of("test") for e in experiences]
     unseen = list(load_object_set("adversarial", n=args.unseen, seed=args.seed + 1))
     results = {
-        "seen": rows_for(model, hand, seen, args.n, args.seed, sim_config, args.temperature, tests),
-        "unseen": rows_for(model, hand, unseen, args.n, args.seed, sim_config, args.temperature),
+        "seen": rows_for(model, hand, seen, args.n, args.seed, sim_config, args.temperature, args.oversample, tests),
+        "unseen": rows_for(model, hand, unseen, args.n, args.seed, sim_config, args.temperature, args.oversample),
     }
     print(f"model {args.run} on {len(seen)} seen (dataset) and {len(unseen)} unseen (adversarial) objects, "
           f"{args.n} grasps each")
     print("SR: the paper's protocol (an overlapping start is simulated; the physics pushes the hand out);")
     print(f"strict SR: also failed when the grasp starts over {100 * sim_config.max_initial_penetration:g} cm deep in the object")
-    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'strict SR %':>13}{'depth cm':>10}{'volume cm3':>12}")
+    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'strict SR %':>13}{'depth cm':>10}{'volume cm3':>12}"
+          f"{'spread cm':>11}")
     for split, rows in results.items():
         for name, row in rows.items():
             print(f"{split:<8}{name:<22}{100 * row['success_rate']:>8.1f}{100 * row['strict_success_rate']:>13.1f}"
                   f"{row['penetration_depth_cm']:>10.2f}"
-                  f"{row['penetration_volume_cm3']:>12.2f}")
+                  f"{row['penetration_volume_cm3']:>12.2f}{row['wrist_spread_cm']:>11.1f}")
         sr, depth = PAPER[split]
-        print(f"{split:<8}{'paper IID-Offline':<22}{sr:>8.1f}{'':>13}{depth:>10.2f}{'':>12}")
+        print(f"{split:<8}{'paper IID-Offline':<22}{sr:>8.1f}{'':>13}{depth:>10.2f}")
     for split, rows in results.items():
         for name, row in rows.items():
             why = ", ".join(f"{k} {v}" for k, v in sorted(row["reasons"].items(), key=lambda kv: -kv[1]))
@@ -103,7 +117,8 @@ def render_generated(model, hand, objects, args, sim_config, split):
     folder = Path(args.render)
     folder.mkdir(parents=True, exist_ok=True)
     for k, obj in enumerate(objects):
-        grasps = generate_grasps(model, obj, n=args.n, seed=args.seed + k, temperature=args.temperature)
+        grasps = generate_grasps(model, obj, n=args.n, seed=args.seed + k, temperature=args.temperature,
+                                 oversample=args.oversample)
         name = obj.name.replace("/", "_")
         # the paper's protocol, as evaluate_grasps simulates it: an overlapping start is run
         yield render_grasps(hand, obj, grasps[: args.render_grasps], folder / f"{split}_{name}.png",

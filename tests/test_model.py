@@ -116,6 +116,25 @@ def test_generate_respects_limits_couplings_and_seed(dlr):
     assert torch.allclose(batch.q.norm(dim=-1), torch.ones(2, 5))
 
 
+def test_oversampling_keeps_the_most_self_consistent_draws_in_order(dlr):
+    torch.manual_seed(0)
+    model = GraspCVAE(dlr, TINY).eval()
+    every = model.generate(cloud(), 12, generator=torch.Generator().manual_seed(3), oversample=1)
+    kept = model.generate(cloud(), 4, generator=torch.Generator().manual_seed(3), oversample=3)  # the same 12 codes
+    error = model.reconstruction_error(cloud()[None], every, torch.zeros(12, dtype=torch.long))
+    assert error.shape == (12,) and (error >= 0).all()
+    chosen = [int((every.theta - row).abs().sum(-1).argmin()) for row in kept.theta]
+    assert chosen == sorted(chosen) and len(set(chosen)) == 4  # distinct draws, in the order drawn
+    assert torch.allclose(kept.theta, every.theta[chosen]) and torch.allclose(kept.t, every.t[chosen])
+    rest = [k for k in range(12) if k not in chosen]
+    assert float(error[chosen].max()) <= float(error[rest].min())
+    batch = model.generate(torch.stack([cloud(), cloud(seed=1)]), 3, oversample=2)
+    assert batch.batch_shape == (2, 3) and dlr.within_limits(batch.theta.double()).all()
+    for bad in (0, True, 2.5):
+        with pytest.raises(InputError, match="oversample must be a positive integer"):
+            model.generate(cloud(), 2, oversample=bad)
+
+
 def test_output_size_follows_the_hand():
     gripper = nicag.load_hand("test_gripper")
     model = GraspCVAE(gripper, TINY)

@@ -18,6 +18,8 @@ def add_parser(sub) -> None:
     gen.add_argument("--object", required=True, help="a mesh file (.obj, .stl, .ply, .off) or an object name")
     gen.add_argument("-n", type=int, default=20, help="grasps to generate (default 20)")
     gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--oversample", type=int, metavar="K",
+                     help="draw K codes per grasp and keep the most self-consistent (default 5; 1 keeps every draw)")
     gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta)")
     gen.add_argument("--render", metavar="PNG", help="also draw the grasps on the object")
     gen.set_defaults(run=run_generate)
@@ -38,6 +40,7 @@ def run_train(args) -> int:
 def run_generate(args) -> int:
     from nicag.errors import InputError
     from nicag.model.checkpoint import load_checkpoint
+    from nicag.model.cvae import DEFAULT_OVERSAMPLE
     from nicag.model.generate import generate_grasps, save_grasps
     from nicag.objects import load_object
 
@@ -45,8 +48,9 @@ def run_generate(args) -> int:
         raise InputError(f"-n must be at least 1, got {args.n}")
     model = load_checkpoint(args.checkpoint)
     obj = load_object(args.object)
-    grasps = generate_grasps(model, obj, n=args.n, seed=args.seed)
-    path = save_grasps(args.out, grasps, model.hand, object=str(args.object), seed=args.seed)
+    oversample = DEFAULT_OVERSAMPLE if args.oversample is None else args.oversample
+    grasps = generate_grasps(model, obj, n=args.n, seed=args.seed, oversample=oversample)
+    path = save_grasps(args.out, grasps, model.hand, object=str(args.object), seed=args.seed, oversample=oversample)
     print(f"wrote {len(grasps)} grasps for {obj.name} to {path}")
     if args.render:
         from nicag.sim.render import render_grasps

@@ -14,6 +14,9 @@ from nicag.errors import InputError
 from nicag.grasp import Grasp, as_float_tensor
 from nicag.model.canonical import upright_frames
 from nicag.model.config import ModelConfig
+
+# codes drawn per generated grasp; the most self-consistent are kept (GraspCVAE.generate)
+DEFAULT_OVERSAMPLE = 5
 from nicag.model.layers import PointNetEncoder, residual_mlp
 from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
 
@@ -171,11 +174,26 @@ class GraspCVAE(nn.Module):
         return self.forward(points, grasp, object_index, sample=False).grasp
 
     @torch.no_grad()
-    def generate(self, points, n: int, generator: torch.Generator | None = None, temperature: float = 1.0) -> Grasp:
+    def reconstruction_error(self, points, grasp: Grasp, object_index=None) -> torch.Tensor:
+        """Per grasp, the grasp loss (without KL) of `reconstruct(P, g)` against g: small
+        where the encoder and decoder agree on g, as on the training grasps."""
+        from nicag.losses import grasp_loss
+
+        out = self.forward(points, grasp, object_index, sample=False)
+        kinematics = self.hand.kinematics(dtype=self.lower.dtype, device=self.lower.device)
+        return grasp_loss(kinematics, out.grasp, grasp, predicted_rotation=out.rotation).total
+
+    @torch.no_grad()
+    def generate(self, points, n: int, generator: torch.Generator | None = None, temperature: float = 1.0,
+                 oversample: int = DEFAULT_OVERSAMPLE) -> Grasp:
         """n grasps per cloud from the prior: (n,) for one cloud (N, 3), (B, n) for (B, N, 3).
 
         temperature scales the prior's standard deviation: below 1 the samples stay nearer
-        the prior's centre, where the decoder has seen most training codes.
+        the prior's centre, where the decoder has seen most training codes. With
+        oversample k > 1, k * n codes are drawn and the n grasps with the smallest
+        `reconstruction_error` are kept, in the order they were drawn: a code that lands
+        where the encoder put no grasp of this object tends to decode to a blend of grasps
+        that the model does not reconstruct (docs/model.md). oversample=1 keeps every draw.
         """
         points = self._points(points)
         single = points.ndim == 2
@@ -184,14 +202,28 @@ class GraspCVAE(nn.Module):
             raise InputError(f"n must be at least 1, got {n}")
         if not temperature > 0:
             raise InputError(f"temperature must be positive, got {temperature}")
+        if isinstance(oversample, bool) or not isinstance(oversample, (int, np.integer)) or oversample < 1:
+            raise InputError(f"oversample must be a positive integer, got {oversample!r}")
+        draws = int(n) * int(oversample)
         features, frames = self._condition(clouds, None)
-        z = torch.randn(len(clouds), int(n), self.config.latent, generator=generator, dtype=features.dtype) * temperature
+        z = torch.randn(len(clouds), draws, self.config.latent, generator=generator, dtype=features.dtype) * temperature
         z = z.to(features.device)
         prior_mu, prior_logvar = self._prior(features)
         if prior_mu is not None:
             z = prior_mu[:, None] + (0.5 * prior_logvar[:, None]).exp() * z
-        inputs = torch.cat([features[:, None].expand(-1, int(n), -1), z], dim=-1)
+        inputs = torch.cat([features[:, None].expand(-1, draws, -1), z], dim=-1)
         if frames is not None:
-            frames = frames[:, None].expand(-1, int(n), -1, -1)
+            frames = frames[:, None].expand(-1, draws, -1, -1)
         grasp, _ = self._decode_vector(self.decoder(inputs), frames)
+        if draws > int(n):
+            grasp = self._most_consistent(clouds, grasp, int(n))
         return grasp[0] if single else grasp
+
+    def _most_consistent(self, clouds: torch.Tensor, grasp: Grasp, n: int) -> Grasp:
+        """The n of each cloud's (B, draws) grasps with the smallest reconstruction error."""
+        count, draws = grasp.batch_shape
+        flat = Grasp(grasp.t.reshape(count * draws, 3), grasp.q.reshape(count * draws, 4),
+                     grasp.theta.reshape(count * draws, -1))
+        error = self.reconstruction_error(clouds, flat, torch.arange(count, device=clouds.device).repeat_interleave(draws))
+        keep = error.reshape(count, draws).topk(n, dim=1, largest=False).indices.sort(dim=1).values
+        return grasp[torch.arange(count, device=keep.device)[:, None], keep]

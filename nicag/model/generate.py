@@ -11,8 +11,11 @@ from nicag.grasp import Grasp
 
 
 def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None,
-                    temperature: float = 1.0) -> Grasp:
+                    temperature: float = 1.0, oversample: int | None = None) -> Grasp:
     """n grasps for a mesh (trimesh.Trimesh, GraspObject, or a mesh file path).
+
+    `temperature` and `oversample` are those of `GraspCVAE.generate` (None: its default,
+    `nicag.model.cvae.DEFAULT_OVERSAMPLE` codes per grasp, the most self-consistent kept).
 
     The model works in an object frame centred at the centre of mass, as its training
     objects are; the cloud is sampled there and the grasps are moved back into the
@@ -24,8 +27,10 @@ def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | N
     centre = np.asarray(obj.mesh.center_mass, dtype=np.float64)
     points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
     model.eval()
+    from nicag.model.cvae import DEFAULT_OVERSAMPLE
+
     grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed),
-                            temperature=temperature)
+                            temperature=temperature, oversample=DEFAULT_OVERSAMPLE if oversample is None else oversample)
     return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
 
 
