@@ -147,9 +147,8 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
 
     The best weights by validation loss (training loss without a validation set) are
     restored at the end; with `config.weight_average`, those are the averaged weights.
-    With `resume_path`, the whole training state is written there
-    after every epoch, and a run that finds it continues from it: a killed run loses at
-    most the epoch it was in.
+    With `resume_path`, the whole training state is written there after every epoch, and
+    a run that finds it continues from it: a killed run loses at most the epoch it was in.
     """
     from tqdm.auto import tqdm
 

@@ -1,8 +1,8 @@
 """An exponential moving average of a model's weights, for validation and the final model.
 
-The average of the weights over the last few hundred steps lands nearer the middle of
-the basin than the last step's weights, and depends less on the order of the last
-minibatches, so models trained from different seeds differ less.
+The average of the weights over the last few hundred steps carries less of the noise of
+the last minibatches than the last step's weights do. docs/model.md has what it did on
+the quick stream.
 """
 
 from __future__ import annotations

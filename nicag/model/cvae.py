@@ -14,11 +14,11 @@ from nicag.errors import InputError
 from nicag.grasp import Grasp, as_float_tensor
 from nicag.model.canonical import upright_frames
 from nicag.model.config import ModelConfig
+from nicag.model.layers import PointNetEncoder, residual_mlp
+from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
 
 # codes drawn per generated grasp; the most self-consistent are kept (GraspCVAE.generate)
 DEFAULT_OVERSAMPLE = 5
-from nicag.model.layers import PointNetEncoder, residual_mlp
-from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
 
 
 @dataclass

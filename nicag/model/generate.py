@@ -21,14 +21,13 @@ def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | N
     objects are; the cloud is sampled there and the grasps are moved back into the
     frame of the mesh as given. Seeded: the same seed gives the same grasps.
     """
+    from nicag.model.cvae import DEFAULT_OVERSAMPLE
     from nicag.objects import as_object, load_object
 
     obj = load_object(str(mesh)) if isinstance(mesh, (str, Path)) else as_object(mesh)
     centre = np.asarray(obj.mesh.center_mass, dtype=np.float64)
     points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
     model.eval()
-    from nicag.model.cvae import DEFAULT_OVERSAMPLE
-
     grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed),
                             temperature=temperature, oversample=DEFAULT_OVERSAMPLE if oversample is None else oversample)
     return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
