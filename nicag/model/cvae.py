@@ -34,6 +34,12 @@ class ModelOutput:
     prior_logvar: torch.Tensor | None = None
 
 
+def _gaussian(stats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mu, logvar) from a network's (..., 2 * latent) output; logvar kept where exp is safe."""
+    mu, logvar = stats.chunk(2, dim=-1)
+    return mu, logvar.clamp(-12, 8)
+
+
 def _reference_point(hand, reference: str) -> np.ndarray:
     """The point of the hand base frame whose position the network predicts."""
     if reference == "wrist":
@@ -136,16 +142,11 @@ class GraspCVAE(nn.Module):
 
     # ---- the model ------------------------------------------------------------------------
     def _posterior(self, features, frames, grasp: Grasp) -> tuple[torch.Tensor, torch.Tensor]:
-        stats = self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp, frames)], dim=-1))
-        mu, logvar = stats.chunk(2, dim=-1)
-        return mu, logvar.clamp(-12, 8)
+        return _gaussian(self.grasp_encoder(torch.cat([features, self.grasp_vector(grasp, frames)], dim=-1)))
 
     def _prior(self, features) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, None]:
         """(mu, logvar) of p(z | P) for a learned prior, (None, None) for N(0, I)."""
-        if self.prior_net is None:
-            return None, None
-        mu, logvar = self.prior_net(features).chunk(2, dim=-1)
-        return mu, logvar.clamp(-12, 8)
+        return (None, None) if self.prior_net is None else _gaussian(self.prior_net(features))
 
     def encode(self, points, grasp: Grasp, object_index=None) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of q(z | P, g), each (B, latent)."""
@@ -177,11 +178,15 @@ class GraspCVAE(nn.Module):
     def reconstruction_error(self, points, grasp: Grasp, object_index=None) -> torch.Tensor:
         """Per grasp, the grasp loss (without KL) of `reconstruct(P, g)` against g: small
         where the encoder and decoder agree on g, as on the training grasps."""
+        return self._reconstruction_error(*self._condition(self._points(points), object_index), grasp)
+
+    def _reconstruction_error(self, features, frames, grasp: Grasp) -> torch.Tensor:
         from nicag.losses import grasp_loss
 
-        out = self.forward(points, grasp, object_index, sample=False)
+        mu, _ = self._posterior(features, frames, grasp)
+        back, rotation = self._decode_vector(self.decoder(torch.cat([features, mu], dim=-1)), frames)
         kinematics = self.hand.kinematics(dtype=self.lower.dtype, device=self.lower.device)
-        return grasp_loss(kinematics, out.grasp, grasp, predicted_rotation=out.rotation).total
+        return grasp_loss(kinematics, back, grasp, predicted_rotation=rotation).total
 
     @torch.no_grad()
     def generate(self, points, n: int, generator: torch.Generator | None = None, temperature: float = 1.0,
@@ -216,14 +221,16 @@ class GraspCVAE(nn.Module):
             frames = frames[:, None].expand(-1, draws, -1, -1)
         grasp, _ = self._decode_vector(self.decoder(inputs), frames)
         if draws > int(n):
-            grasp = self._most_consistent(clouds, grasp, int(n))
+            grasp = self._most_consistent(inputs[..., : features.shape[-1]], frames, grasp, int(n))
         return grasp[0] if single else grasp
 
-    def _most_consistent(self, clouds: torch.Tensor, grasp: Grasp, n: int) -> Grasp:
-        """The n of each cloud's (B, draws) grasps with the smallest reconstruction error."""
+    def _most_consistent(self, features, frames, grasp: Grasp, n: int) -> Grasp:
+        """The n of each cloud's (B, draws) grasps with the smallest reconstruction error;
+        features (B, draws, F) and frames (B, draws, 3, 3) or None are those they were drawn with."""
         count, draws = grasp.batch_shape
         flat = Grasp(grasp.t.reshape(count * draws, 3), grasp.q.reshape(count * draws, 4),
                      grasp.theta.reshape(count * draws, -1))
-        error = self.reconstruction_error(clouds, flat, torch.arange(count, device=clouds.device).repeat_interleave(draws))
+        error = self._reconstruction_error(features.reshape(count * draws, -1),
+                                           None if frames is None else frames.reshape(count * draws, 3, 3), flat)
         keep = error.reshape(count, draws).topk(n, dim=1, largest=False).indices.sort(dim=1).values
         return grasp[torch.arange(count, device=keep.device)[:, None], keep]

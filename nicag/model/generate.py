@@ -8,20 +8,20 @@ import numpy as np
 import torch
 
 from nicag.grasp import Grasp
+from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
 
 def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None,
-                    temperature: float = 1.0, oversample: int | None = None) -> Grasp:
+                    temperature: float = 1.0, oversample: int = DEFAULT_OVERSAMPLE) -> Grasp:
     """n grasps for a mesh (trimesh.Trimesh, GraspObject, or a mesh file path).
 
-    `temperature` and `oversample` are those of `GraspCVAE.generate` (None: its default,
+    `temperature` and `oversample` are those of `GraspCVAE.generate` (by default
     `nicag.model.cvae.DEFAULT_OVERSAMPLE` codes per grasp, the most self-consistent kept).
 
     The model works in an object frame centred at the centre of mass, as its training
     objects are; the cloud is sampled there and the grasps are moved back into the
     frame of the mesh as given. Seeded: the same seed gives the same grasps.
     """
-    from nicag.model.cvae import DEFAULT_OVERSAMPLE
     from nicag.objects import as_object, load_object
 
     obj = load_object(str(mesh)) if isinstance(mesh, (str, Path)) else as_object(mesh)
@@ -29,7 +29,7 @@ def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | N
     points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
     model.eval()
     grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed),
-                            temperature=temperature, oversample=DEFAULT_OVERSAMPLE if oversample is None else oversample)
+                            temperature=temperature, oversample=oversample)
     return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
 
 
