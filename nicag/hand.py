@@ -227,6 +227,27 @@ class Hand:
         return read_urdf(self.spec.urdf)
 
     @cached_property
+    def link_fingers(self) -> dict:
+        """{URDF link: its finger, or None for links of the palm}.
+
+        A finger is named by the movable joint nearest the root on the way to the link,
+        so every chain of joints hanging from the palm is one finger, on any hand.
+        """
+        info = self.urdf_info
+        parent = {j.child: j for j in info.joints}
+
+        def top_joint(link):
+            top = None
+            while link in parent:
+                joint = parent[link]
+                if joint.type != "fixed":
+                    top = joint.name
+                link = joint.parent
+            return top
+
+        return {link: top_joint(link) for link in info.links}
+
+    @cached_property
     def pinocchio_model(self):
         """The Pinocchio model of the URDF (joint order is Pinocchio's, not theta's)."""
         import pinocchio

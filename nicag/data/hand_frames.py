@@ -62,22 +62,10 @@ def hand_frames(hand) -> HandFrames:
     centre = tips_closed.mean(0)
     reach = float(np.linalg.norm(surface - centre, axis=1).max())
 
-    info = hand.urdf_info
-    parent = {j.child: j for j in info.joints}
-
-    def top_joint(link):  # the movable joint nearest the root on the way to `link`
-        top = None
-        while link in parent:
-            joint = parent[link]
-            if joint.type != "fixed":
-                top = joint.name
-            link = joint.parent
-        return top
-
-    child_of = {j.name: j.child for j in info.joints}
+    link_finger = hand.link_fingers
+    child_of = {j.name: j.child for j in hand.urdf_info.joints}
     fingers: dict[str, list[int]] = {}
     for k, name in enumerate(spec.joint_names):
-        fingers.setdefault(top_joint(child_of[name]), []).append(k)
-    link_finger = {link: top_joint(link) for link in info.links}
+        fingers.setdefault(link_finger[child_of[name]], []).append(k)
     closing = np.sign(np.round(spec.closed - spec.pregrasp, 9))
     return HandFrames(approach, centre, reach, fingers, link_finger, closing)
