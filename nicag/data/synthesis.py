@@ -420,7 +420,7 @@ class SampleAndClose:
                         reject("too few fingers close on the object")
                     else:
                         simulated += 1
-                        result = simulator.evaluate_one(position, quat, theta)
+                        result = simulator.evaluate_one(position, quat, theta, stop_at_failure=True)
                         fingers = len(frames.fingers_of(result.touching_links))
                         if not result.success:
                             reject(result.reason or "failed")

@@ -1,17 +1,24 @@
-"""The four-step success protocol of the paper, run on one grasp in a compiled scene.
+"""The success protocol, run on one grasp in a compiled scene.
 
-0. place: hand at the grasp pose, kinematically; overlap deeper than
-   max_initial_penetration rejects the grasp (None: no check, the paper's protocol).
+0. place: hand at the grasp pose, kinematically. An initial overlap with the object
+   beyond the config's bounds rejects the grasp: on the real meshes
+   (`max_initial_depth`, `max_initial_volume`, through the simulator's overlap
+   callable) and on MuJoCo's collision geometry (`max_initial_penetration`).
 1. close: object held still, no gravity; the hand starts at a pre-grasp, moves in
    along its approach direction, closes to the grasp's joints driven `squeeze`
    further, and waits until it settles. The pre-grasp is the first of
    `pregrasp_candidates` (wrist backed off, fingers opened part of the way from the
    grasp toward the hand's open pre-grasp) whose approach touches nothing; the grasp
-   pose itself is the last resort.
-2. gravity: the object is let go and gravity acts on it; the fingers keep pushing.
-3. shake: the wrist oscillates along x, y and z of the world in turn.
-Success: the object still touches the hand and moved less than max_displacement
-relative to it since step 1 ended.
+   pose itself is the last resort. The closed, settled state is saved.
+For each of `gravity_directions`, from that saved state:
+2. gravity: the object is let go and gravity acts on it along the direction; the
+   fingers keep pushing.
+3. shake: the wrist oscillates along x, y and z of the object frame in turn, each time
+   also turning about the same axis through the object's centre.
+   The direction holds when, at the end, at least `min_fingers` fingers touch the
+   object, and it has moved less than `max_displacement` and turned less than
+   `max_rotation` relative to the hand since step 1 ended.
+Success: every direction holds.
 """
 
 from __future__ import annotations
@@ -91,40 +98,58 @@ class Protocol:
         self.push = self.config.squeeze * span * closing_direction(spec)
         self._every = int(self.config.control_every)
         self._dt = scene.model.opt.timestep * self._every  # seconds per control update
+        self._link_finger = scene.hand.link_fingers
         self._sim_time = 0.0
         self._phase = R.PLACE
-        self._reference = np.zeros(3)
-        self._displacement = 0.0
+        self._reference, self._reference_rotation = np.zeros(3), np.eye(3)
+        self._displacement = self._rotation = 0.0
 
     # ---- one grasp ---------------------------------------------------------------------
-    def run(self, position, quat, theta) -> GraspResult:
-        """Judge one grasp: wrist position (3,), quaternion w-x-y-z (4,), joints (dof,)."""
+    def run(self, position, quat, theta, overlap=None, stop_at_failure: bool = False) -> GraspResult:
+        """Judge one grasp: wrist position (3,), quaternion w-x-y-z (4,), joints (dof,).
+
+        overlap: a callable (position, quat, theta) -> (depth m, volume m^3) on the real
+        meshes, needed when the config bounds them. stop_at_failure: stop at the first
+        direction that fails (same verdict, fewer directions tried).
+        """
         start = time.perf_counter()
-        s = self.scene
+        s, cfg = self.scene, self.config
         position = np.asarray(position, dtype=np.float64)
         quat = np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat)
         theta = s.hand.spec.couple(np.asarray(theta, dtype=np.float64))
-        self._sim_time, self._displacement = 0.0, 0.0
-        backoff = opening = 0.0
+        self._sim_time, self._displacement, self._rotation = 0.0, 0.0, 0.0
+        self._failed_phase = None
+        backoff = opening = depth = volume = 0.0
+        reasons: list[str] = []
         penetration = self._place(position, quat, theta)
         try:
-            limit = self.config.max_initial_penetration
-            if limit is not None and penetration > limit:
+            if cfg.needs_overlap:
+                if overlap is None:
+                    raise RuntimeError("this SimConfig bounds the initial overlap: pass an overlap callable")
+                depth, volume = (float(v) for v in overlap(position, quat, theta))
+            if ((cfg.max_initial_penetration is not None and penetration > cfg.max_initial_penetration)
+                    or (cfg.max_initial_depth is not None and depth > cfg.max_initial_depth)
+                    or (cfg.max_initial_volume is not None and volume > cfg.max_initial_volume)):
                 raise _Ended(R.INITIAL_PENETRATION)
             backoff, opening, fingers = self._pregrasp(position, quat, theta)
             self._close(position, quat, theta, backoff, fingers)
-            self._lift()
-            self._shake(position)
-            reason = self._verdict()
+            closed = self._save()
+            for direction in cfg.gravity_directions:
+                reasons.append(self._hold(closed, position, quat, np.asarray(direction)))
+                if stop_at_failure and reasons[-1]:
+                    break
+            reason = next((r for r in reasons if r), "")
         except _Ended as ended:
             reason = ended.reason
         s.hold_object(False)
         count, links = self._contacts() if reason != R.UNSTABLE else (0, ())
         return GraspResult(
-            success=reason == "", reason=reason, phase=R.DONE if reason == "" else self._phase,
+            success=reason == "", reason=reason, phase=R.DONE if reason == "" else self._failed_phase or self._phase,
             object_displacement=self._displacement, contacts=count, touching_links=links,
             initial_penetration=penetration, backoff=backoff, opening=opening, sim_time=self._sim_time,
-            wall_time=time.perf_counter() - start,
+            wall_time=time.perf_counter() - start, directions_held=sum(r == "" for r in reasons),
+            direction_reasons=tuple(reasons), object_rotation=self._rotation,
+            touching_fingers=len(self._fingers(links)), initial_depth=depth, initial_volume=volume,
         )
 
     # ---- the steps -----------------------------------------------------------------------
@@ -172,14 +197,42 @@ class Protocol:
         mujoco.mj_forward(s.model, d)
         if not self._contacts()[0]:
             raise _Ended(R.NO_CONTACT)
-        self._reference = s.object_pose_in_hand()[0]
+        self._reference, self._reference_rotation = s.object_pose_in_hand()
 
-    def _lift(self) -> None:
-        """2. The object let go under gravity; the fingers keep their targets."""
+    def _save(self) -> np.ndarray:
+        """The closed, settled state (every direction starts from it)."""
+        s = self.scene
+        state = np.empty(mujoco.mj_stateSize(s.model, _STATE))
+        mujoco.mj_getState(s.model, s.data, state, _STATE)
+        self._closed_time = self._sim_time
+        return state
+
+    def _hold(self, closed: np.ndarray, position, quat, direction: np.ndarray) -> str:
+        """Steps 2 and 3 along one gravity direction from the closed state: "" if held, else why."""
+        s = self.scene
+        mujoco.mj_setState(s.model, s.data, closed, _STATE)
+        mujoco.mj_forward(s.model, s.data)
+        try:
+            self._lift(direction)
+            self._shake(position, quat)
+            reason = self._verdict()
+            if reason and self._failed_phase is None:
+                self._failed_phase = R.DONE
+            return reason
+        except _Ended as ended:
+            if ended.reason == R.UNSTABLE:
+                raise
+            return ended.reason
+        finally:
+            if self._failed_phase is None and self._phase != R.DONE:
+                self._failed_phase = self._phase
+
+    def _lift(self, direction: np.ndarray) -> None:
+        """2. The object let go under gravity along `direction`; the fingers keep their targets."""
         self._phase = R.LIFT
         s, cfg = self.scene, self.config
         s.hold_object(False)
-        s.model.opt.gravity[:] = (0.0, 0.0, -cfg.gravity)
+        s.model.opt.gravity[:] = cfg.gravity * direction
         at_least = self._updates(cfg.min_gravity_time)  # the object starts at rest: let it move first
         for k in range(1, self._updates(cfg.gravity_time) + 1):
             self._step()
@@ -187,26 +240,46 @@ class Protocol:
             if k >= at_least and self._object_speed() < cfg.settle_speed:
                 break
 
-    def _shake(self, position) -> None:
-        """3. The wrist oscillates along the world's x, y and z in turn."""
+    def _shake(self, position, quat) -> None:
+        """3. The wrist oscillates along the object frame's x, y and z in turn, turning about
+        the same axis through the object's centre as it goes."""
         self._phase = R.SHAKE
         s, cfg = self.scene, self.config
+        d = s.data
         omega = 2 * math.pi * cfg.shake_frequency
         updates = self._updates(cfg.shake_periods / cfg.shake_frequency)
+        centre = d.xipos[s.object_body].copy()  # the object's centre of mass
+        arm = position - centre
+        turned = np.zeros(4)
         for axis in range(3):
             for k in range(1, updates + 1):
+                wave = math.sin(omega * k * self._dt)
                 offset = np.zeros(3)
-                offset[axis] = cfg.shake_amplitude * math.sin(omega * k * self._dt)
-                s.data.mocap_pos[s.mocap] = position + offset
+                offset[axis] = cfg.shake_amplitude * wave
+                if cfg.shake_rotation > 0:
+                    turn = np.zeros(4)
+                    half = 0.5 * cfg.shake_rotation * wave
+                    turn[0], turn[1 + axis] = math.cos(half), math.sin(half)
+                    mujoco.mju_mulQuat(turned, turn, quat)
+                    d.mocap_quat[s.mocap] = turned
+                    d.mocap_pos[s.mocap] = centre + _rotation(turn) @ arm + offset
+                else:
+                    d.mocap_pos[s.mocap] = position + offset
                 self._step()
                 self._check_held()
-        s.data.mocap_pos[s.mocap] = position
+        d.mocap_pos[s.mocap] = position
+        d.mocap_quat[s.mocap] = quat
 
     def _verdict(self) -> str:
-        """Success ("") if the object still touches the hand and has not moved too far."""
+        """"" if the object has not moved or turned too far and enough fingers touch it."""
         self._phase = R.DONE
         self._check_held()
-        return "" if self._contacts()[0] else R.DROPPED
+        count, links = self._contacts()
+        if not count:
+            return R.DROPPED
+        if len(self._fingers(links)) < self.config.min_fingers:
+            return R.TOO_FEW_FINGERS
+        return ""
 
     # ---- helpers -----------------------------------------------------------------------
     def _updates(self, seconds: float) -> int:
@@ -229,10 +302,20 @@ class Protocol:
             raise _Ended(R.UNSTABLE)
 
     def _check_held(self) -> None:
-        """End the run once the object has moved max_displacement relative to the hand."""
-        self._displacement = float(np.linalg.norm(self.scene.object_pose_in_hand()[0] - self._reference))
-        if self._displacement > self.config.max_displacement:
+        """End the direction once the object has moved or turned too far relative to the hand."""
+        position, rotation = self.scene.object_pose_in_hand()
+        moved = float(np.linalg.norm(position - self._reference))
+        cosine = (np.trace(self._reference_rotation.T @ rotation) - 1) / 2
+        turned = float(math.acos(min(1.0, max(-1.0, cosine))))
+        self._displacement = max(self._displacement, moved)
+        self._rotation = max(self._rotation, turned)
+        limit = self.config.max_rotation
+        if moved > self.config.max_displacement or (limit is not None and turned > limit):
             raise _Ended(R.SLIPPED if self._contacts()[0] else R.DROPPED)
+
+    def _fingers(self, links) -> set:
+        """The distinct fingers among hand links."""
+        return {self._link_finger.get(link) for link in links} - {None}
 
     def _contacts(self) -> tuple[int, tuple[str, ...]]:
         geoms, _ = self.scene.hand_object_contacts()
@@ -245,6 +328,8 @@ class Protocol:
         dof = self.scene.object_dof
         return float(np.linalg.norm(self.scene.data.qvel[dof:dof + 3]))
 
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 _INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                          mujoco.mjtWarning.mjWARN_BADQVEL)

@@ -9,7 +9,8 @@ INITIAL_PENETRATION = "initial penetration"
 DROPPED = "dropped"
 SLIPPED = "slipped"
 UNSTABLE = "unstable simulation"
-REASONS = (NO_CONTACT, INITIAL_PENETRATION, DROPPED, SLIPPED, UNSTABLE)
+TOO_FEW_FINGERS = "too few fingers"
+REASONS = (NO_CONTACT, INITIAL_PENETRATION, DROPPED, SLIPPED, TOO_FEW_FINGERS, UNSTABLE)
 
 # protocol phases, the step a result ended in
 PLACE, CLOSE, LIFT, SHAKE, DONE = "place", "close", "gravity", "shake", "done"
@@ -19,14 +20,21 @@ PLACE, CLOSE, LIFT, SHAKE, DONE = "place", "close", "gravity", "shake", "done"
 class GraspResult:
     """The verdict on one grasp.
 
-    success: the object is still held after the shake. reason: "" on success, else one of
-    REASONS. phase: the protocol step the simulation ended in. object_displacement: metres
-    the object moved relative to the hand since the hand closed. contacts: hand-object
-    contacts at the end; touching_links: the hand links in those contacts.
-    initial_penetration: metres of hand-object overlap with the hand placed at the grasp
-    pose. backoff, opening: the pre-grasp used (wrist distance behind the grasp in m;
-    finger opening from the grasp, 0, to the hand's open pre-grasp, 1). sim_time:
-    simulated seconds; wall_time: seconds it took.
+    success: the object was held in every gravity direction. reason: "" on success, else
+    one of REASONS (of the first direction that failed). phase: the protocol step the
+    first failure happened in ("done" on success). directions_held: how many gravity
+    directions held; direction_reasons: per direction tried, in the config's order, ""
+    (held) or why not (empty when the grasp failed before the hand closed).
+    object_displacement (m) and object_rotation (rad): the most the object moved and
+    turned relative to the hand since the hand closed, over the directions tried.
+    contacts: hand-object contacts at the end of the last direction; touching_links: the
+    hand links in those contacts; touching_fingers: the distinct fingers among them.
+    initial_penetration: metres of overlap of MuJoCo's collision geometry with the hand
+    placed at the grasp pose; initial_depth (m) and initial_volume (m^3): the overlap on
+    the real meshes (0 when the config does not bound it). backoff, opening: the
+    pre-grasp used (wrist distance behind the grasp in m; finger opening from the grasp,
+    0, to the hand's open pre-grasp, 1). sim_time: simulated seconds; wall_time: seconds
+    it took.
     """
 
     success: bool
@@ -40,11 +48,18 @@ class GraspResult:
     opening: float
     sim_time: float
     wall_time: float
+    directions_held: int = 0
+    direction_reasons: tuple[str, ...] = ()
+    object_rotation: float = 0.0
+    touching_fingers: int = 0
+    initial_depth: float = 0.0
+    initial_volume: float = 0.0
 
     def to_dict(self) -> dict:
         """Plain JSON-ready values."""
         out = asdict(self)
         out["touching_links"] = list(self.touching_links)
+        out["direction_reasons"] = list(self.direction_reasons)
         return out
 
 

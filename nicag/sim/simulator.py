@@ -25,12 +25,14 @@ def grasp_arrays(grasps, dof: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class GraspSimulator:
-    """The paper's success test for grasps of `hand` on `obj`.
+    """The success test for grasps of `hand` on `obj`.
 
     hand: a Hand, HandSpec or registered name. obj: a trimesh.Trimesh or anything with
     `.mesh` (a nicag GraspObject, whose convex parts become its collision geometry).
-    Grasps are in the object's frame. The scene is compiled once here and reset for
-    every grasp.
+    config: a SimConfig (default: the headline test) or a preset name ("headline",
+    "paper"). Grasps are in the object's frame. The scene is compiled once here and reset
+    for every grasp; when the config bounds the initial overlap on the real meshes, the
+    object's exact geometry for it is built here too (it needs a closed mesh).
     """
 
     def __init__(self, hand, obj, config: SimConfig | None = None):
@@ -38,16 +40,37 @@ class GraspSimulator:
 
         self.hand = load_hand(hand)
         self.object = obj
-        self.config = config or SimConfig()
+        self.config = SimConfig.preset(config) if isinstance(config, str) else config or SimConfig()
         if not isinstance(self.config, SimConfig):
-            raise InputError(f"config must be a SimConfig, got {type(self.config).__name__}")
+            raise InputError(f"config must be a SimConfig or a preset name, got {type(self.config).__name__}")
         self.scene = build_scene(self.hand, obj, self.config)
         self._protocol = Protocol(self.scene)
+        self._overlap = self._overlap_measure(obj) if self.config.needs_overlap else None
 
-    def evaluate(self, grasps, progress: bool = False) -> list[GraspResult]:
+    def _overlap_measure(self, obj):
+        """(position, quat, theta) -> (depth, volume) of the hand's overlap with the real object mesh."""
+        import torch
+
+        from nicag.contact import ContactEvaluator
+        from nicag.grasp import Grasp
+        from nicag.sim.object_body import object_mesh
+
+        evaluator = ContactEvaluator(self.hand, object_mesh(obj))
+        pitch = self.config.overlap_pitch
+
+        def measure(position, quat, theta):
+            grasp = Grasp(*(torch.as_tensor(np.asarray(x, dtype=np.float64)[None]) for x in (position, quat, theta)))
+            depth, volume = evaluator.overlap(grasp, pitch=pitch)
+            return float(depth[0]), float(volume[0])
+
+        return measure
+
+    def evaluate(self, grasps, progress: bool = False, stop_at_failure: bool = False) -> list[GraspResult]:
         """One GraspResult per grasp (a single grasp gives a list of one), in order.
 
-        progress: show a progress bar with rate and ETA.
+        progress: show a progress bar with rate and ETA. stop_at_failure: stop each grasp
+        at the first gravity direction that fails (same verdicts, fewer directions tried:
+        `directions_held` then counts only those).
         """
         t, q, theta = grasp_arrays(grasps, self.hand.spec.dof)
         indices = range(len(t))
@@ -56,9 +79,9 @@ class GraspSimulator:
 
             indices = tqdm(indices, total=len(t), unit="grasp", desc="simulating")
         with quiet_mujoco():
-            return [self._protocol.run(t[k], q[k], theta[k]) for k in indices]
+            return [self._protocol.run(t[k], q[k], theta[k], self._overlap, stop_at_failure) for k in indices]
 
-    def evaluate_one(self, t, q, theta) -> GraspResult:
+    def evaluate_one(self, t, q, theta, stop_at_failure: bool = False) -> GraspResult:
         """The result for one grasp given as arrays: t (3,), q (4,) w-x-y-z, theta (dof,)."""
         theta = self.hand.check_theta(theta)
         t, q = np.asarray(t, dtype=np.float64), np.asarray(q, dtype=np.float64)
@@ -67,4 +90,4 @@ class GraspSimulator:
         if not (np.isfinite(t).all() and np.isfinite(q).all()) or np.linalg.norm(q) < 1e-8:
             raise InputError("t and q must be finite and q non-zero")
         with quiet_mujoco():
-            return self._protocol.run(t, q, theta)
+            return self._protocol.run(t, q, theta, self._overlap, stop_at_failure)
