@@ -15,7 +15,7 @@ from nicag.model.generate import generate_grasps
 TINY = make_model_config(point_features=32, point_hidden=(16,), hidden=32, blocks=1, latent=4, num_points=256)
 
 
-def test_grasps_follow_the_mesh_frame(dlr):
+def test_grasps_follow_the_mesh_frame(dlr, tmp_path):
     model = GraspCVAE(dlr, TINY)
     mesh = trimesh.creation.box(extents=(0.05, 0.06, 0.12))
     here = generate_grasps(model, mesh, n=6, seed=2)
@@ -25,6 +25,8 @@ def test_grasps_follow_the_mesh_frame(dlr):
     assert torch.allclose(there.t - here.t, torch.tensor([0.3, -0.2, 1.0]).expand(6, 3), atol=1e-5)
     assert torch.equal(there.theta, here.theta)
     assert dlr.within_limits(here.theta.double()).all()
+    moved.export(tmp_path / "moved.ply")  # a file path: its own frame too, not the centred one
+    assert torch.allclose(generate_grasps(model, tmp_path / "moved.ply", n=6, seed=2).t, there.t, atol=1e-5)
 
 
 def run(*args):
@@ -54,3 +56,80 @@ def test_generate_cli_writes_grasps_and_refuses_bad_input(dlr, tmp_path):
         assert bad.returncode == 1 and message in bad.stderr, bad.stderr
         assert "Traceback" not in bad.stderr
     assert not (tmp_path / "x.npz").exists()
+
+
+OFFSET = np.array([0.3, -0.2, 0.5])  # well off the origin: a frame mix-up cannot hide
+
+
+def _main(*args):
+    from nicag.cli.main import main
+
+    return main(list(args))
+
+
+def test_generate_cli_writes_grasps_in_the_mesh_files_frame(dlr, tmp_path):
+    save_checkpoint(GraspCVAE(dlr, TINY), tmp_path / "run" / "model.pt")
+    box = trimesh.creation.box(extents=(0.05, 0.06, 0.12))
+    box.export(tmp_path / "box.stl")
+    box.apply_translation(OFFSET)
+    box.export(tmp_path / "moved.stl")
+    for name in ("box", "moved"):
+        assert _main("generate", "--checkpoint", str(tmp_path / "run"), "--object", str(tmp_path / f"{name}.stl"),
+                     "-n", "6", "--seed", "3", "--out", str(tmp_path / f"{name}.npz")) == 0
+    here, there = np.load(tmp_path / "box.npz"), np.load(tmp_path / "moved.npz")
+    assert str(there["frame"]) == "mesh file" and np.allclose(there["origin"], OFFSET, atol=1e-6)
+    assert np.allclose(here["origin"], 0, atol=1e-6)
+    # the same grasps, carried along with the mesh: wrists near it, not near the file's origin
+    assert np.allclose(there["t"] - OFFSET, here["t"], atol=1e-4)
+    assert np.allclose(there["theta"], here["theta"], atol=1e-4)  # the .stl keeps float32 vertices
+    assert (np.linalg.norm(there["t"] - OFFSET, axis=1) < 0.3).all()
+    assert (np.linalg.norm(here["t"], axis=1) < 0.3).all()
+    # a named object's grasps are in its own, centred frame; the docs' example name resolves
+    assert _main("generate", "--checkpoint", str(tmp_path / "run"), "--object", "household/mug_03", "-n", "2",
+                 "--out", str(tmp_path / "mug.npz")) == 0
+    mug = np.load(tmp_path / "mug.npz")
+    assert str(mug["frame"]) == "object" and np.array_equal(mug["origin"], np.zeros(3))
+
+
+def test_sim_eval_judges_grasps_in_the_mesh_files_frame(dlr, tmp_path, capsys):
+    import json
+
+    from test_sim import HEIGHT, MASS, RADIUS, wrap_grasp
+
+    def verdicts(obj, grasps, *extra):
+        out = tmp_path / "results.json"
+        assert _main("sim", "eval", "--object", str(obj), "--grasps", str(grasps), "--mass", str(MASS),
+                     "--quiet", "--out", str(out), *extra) == 0
+        return [(r["success"], r["reason"], bool(r["touching_links"])) for r in json.loads(out.read_text())["results"]]
+
+    # generated grasps: the moved file and its own .npz give what the centred mesh gives
+    # for the same grasps shifted back
+    save_checkpoint(GraspCVAE(dlr, TINY), tmp_path / "run" / "model.pt")
+    box = trimesh.creation.box(extents=(0.05, 0.06, 0.12))
+    box.export(tmp_path / "box.stl")
+    box.apply_translation(OFFSET)
+    box.export(tmp_path / "moved.stl")
+    assert _main("generate", "--checkpoint", str(tmp_path / "run"), "--object", str(tmp_path / "moved.stl"),
+                 "-n", "4", "--out", str(tmp_path / "moved.npz")) == 0
+    made = np.load(tmp_path / "moved.npz")
+    np.savez(tmp_path / "back.npz", t=made["t"] - OFFSET, q=made["q"], theta=made["theta"])
+    assert verdicts(tmp_path / "moved.stl", tmp_path / "moved.npz") == verdicts(tmp_path / "box.stl", tmp_path / "back.npz")
+    capsys.readouterr()
+    verdicts(tmp_path / "box.stl", tmp_path / "moved.npz")  # the file's recorded origin says it is not for this mesh
+    assert "are these grasps for this object?" in capsys.readouterr().err
+
+    # a grasp that touches: the same verdict on the moved cylinder in its own frame as on
+    # the centred one, and a different one when the frames are mixed up
+    cylinder = trimesh.creation.cylinder(radius=RADIUS, height=HEIGHT, sections=32)
+    cylinder.export(tmp_path / "cylinder.stl")
+    cylinder.apply_translation(OFFSET)
+    cylinder.export(tmp_path / "cylinder_moved.stl")
+    grasp = wrap_grasp()
+    for name, shift in (("centred", 0), ("moved", OFFSET)):
+        np.savez(tmp_path / f"wrap_{name}.npz", t=grasp.t[None].numpy() + shift, q=grasp.q[None].numpy(),
+                 theta=grasp.theta[None].numpy())
+    centred = verdicts(tmp_path / "cylinder.stl", tmp_path / "wrap_centred.npz")
+    assert centred[0][2]  # the hand touches the cylinder
+    assert verdicts(tmp_path / "cylinder_moved.stl", tmp_path / "wrap_moved.npz", "--mesh-frame") == centred
+    assert "--mesh-frame is deprecated" in capsys.readouterr().err
+    assert verdicts(tmp_path / "cylinder.stl", tmp_path / "wrap_moved.npz") == [(False, "no contact", False)]

@@ -51,7 +51,7 @@ def test_builtin_object_sets_are_registered():
 
 
 def test_household_objects_are_watertight_sized_and_centred(household_set):
-    assert len(household_set) == 27
+    assert len(household_set) == 36  # four of each kind
     kinds = set()
     for obj in household_set:
         assert re.fullmatch(r"household/[a-z]+_\d\d", obj.name)
@@ -67,8 +67,8 @@ def test_household_objects_are_watertight_sized_and_centred(household_set):
 def test_household_is_reproducible_per_seed_and_stable_as_it_grows(household_set):
     again = load_object_set("household", seed=0)
     other = load_object_set("household", seed=1)
-    longer = load_object_set("household", n=30)
-    assert longer.names()[:27] == household_set.names()
+    longer = load_object_set("household", n=40)
+    assert longer.names()[:36] == household_set.names()
     for k, obj in enumerate(household_set):
         assert np.array_equal(obj.mesh.vertices, again[k].mesh.vertices), obj.name
         assert np.array_equal(obj.mesh.vertices, longer[k].mesh.vertices), obj.name
@@ -115,7 +115,43 @@ def test_object_set_indexing_and_errors(household_set):
     with pytest.raises(ObjectError, match="mug_0"):
         household_set["mugg_01"]
     with pytest.raises(IndexError):
-        household_set[27]
+        household_set[36]
+
+
+def test_one_household_set_for_the_data_presets_and_every_command():
+    from nicag.data.make import PRESETS
+    from nicag.objects.household import household_size_for
+
+    quick = load_object_set("household", n=PRESETS["quick"].set_size)
+    # the quick stream is drawn from these names, and the default set lists the same ones
+    assert load_object_set("household").names() == quick.names()
+    assert "household/mug_03" in quick.names()
+    for k, name in enumerate(quick.names()):
+        assert household_size_for(name) == k + 1
+    # a name of a larger set (the paper preset's 400) resolves without saying its size
+    last = load_object_set("household", n=PRESETS["paper"].set_size)
+    name = last.names()[-1]
+    assert name not in quick and load_object(name).name == name
+    assert np.array_equal(load_object(name).mesh.vertices, last[-1].mesh.vertices)
+    for bad in ("household/mug_3", "household/mug_003", "household/teapot_00", "household/mug"):
+        assert household_size_for(bad) is None
+    with pytest.raises(ObjectError, match="did you mean household/mug_03"):
+        load_object("household/mug_3")
+    # a set of an explicit size still holds only its own objects
+    with pytest.raises(ObjectError, match="no object 'household/mug_03'"):
+        load_object("household/mug_03", n=27)
+
+
+def test_adversarial_variants_resolve_by_name():
+    from nicag.objects.adversarial import adversarial_size_for
+
+    more = load_object_set("adversarial", n=36)
+    for k, name in enumerate(more.names()):
+        assert adversarial_size_for(name) == k + 1
+    assert np.array_equal(load_object("adversarial/c2_d0_v1").mesh.vertices, more["c2_d0_v1"].mesh.vertices)
+    assert adversarial_size_for("adversarial/c1_d2", complexity_levels=2, difficulty_levels=3) == 6
+    for bad in ("adversarial/c5_d0", "adversarial/c0_d0_v0", "adversarial/c01_d0"):
+        assert adversarial_size_for(bad) is None
 
 
 def test_unknown_object_set_lists_the_available_ones():
@@ -339,8 +375,12 @@ def test_cli_list_and_show(tmp_path, mesh_folder):
     assert "household/sphere_00" in listing.stdout and "yes" in listing.stdout
     folder = _cli("list", "--path", str(mesh_folder), cwd=tmp_path)
     assert folder.returncode == 0 and "meshes/003_cracker_box" in folder.stdout
+    quick = _cli("list", "household", cwd=tmp_path)  # the quick data preset's set
+    assert quick.returncode == 0, quick.stderr
+    listed = re.findall(r"^(household/\S+)", quick.stdout, flags=re.M)
+    assert listed == load_object_set("household").names() and "household/mug_03" in listed
     png = tmp_path / "mug.png"
-    shown = _cli("show", "household/mug_00", "--render", str(png), cwd=tmp_path)
+    shown = _cli("show", "household/mug_03", "--render", str(png), cwd=tmp_path)
     assert shown.returncode == 0, shown.stderr
     assert "mass" in shown.stdout and "watertight yes" in shown.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

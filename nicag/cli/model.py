@@ -15,12 +15,14 @@ def add_parser(sub) -> None:
     train.set_defaults(run=run_train)
     gen = sub.add_parser("generate", help="generate grasps for a mesh with a trained model")
     gen.add_argument("--checkpoint", required=True, help="a checkpoint file or a run folder holding model.pt")
-    gen.add_argument("--object", required=True, help="a mesh file (.obj, .stl, .ply, .off) or an object name")
+    gen.add_argument("--object", required=True,
+                     help="a mesh file (.obj, .stl, .ply, .off; grasps in its own frame) or an object name "
+                          "like household/mug_03 (grasps in its centred frame)")
     gen.add_argument("-n", type=int, default=20, help="grasps to generate (default 20)")
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--oversample", type=int, metavar="K",
                      help="draw K codes per grasp and keep the most self-consistent (default 5; 1 keeps every draw)")
-    gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta)")
+    gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta, frame, origin, ...)")
     gen.add_argument("--render", metavar="PNG", help="also draw the grasps on the object")
     gen.set_defaults(run=run_generate)
 
@@ -39,21 +41,28 @@ def run_train(args) -> int:
 
 def run_generate(args) -> int:
     from nicag.errors import InputError
+    from nicag.grasp import Grasp
     from nicag.model.checkpoint import load_checkpoint
     from nicag.model.cvae import DEFAULT_OVERSAMPLE
     from nicag.model.generate import generate_grasps, save_grasps
-    from nicag.objects import load_object
+    from nicag.objects import grasp_frame_origin, is_mesh_file, load_object
 
     if args.n < 1:
         raise InputError(f"-n must be at least 1, got {args.n}")
     model = load_checkpoint(args.checkpoint)
     obj = load_object(args.object)
     oversample = DEFAULT_OVERSAMPLE if args.oversample is None else args.oversample
-    grasps = generate_grasps(model, obj, n=args.n, seed=args.seed, oversample=oversample)
-    path = save_grasps(args.out, grasps, model.hand, object=str(args.object), seed=args.seed, oversample=oversample)
-    print(f"wrote {len(grasps)} grasps for {obj.name} to {path}")
+    centred = generate_grasps(model, obj, n=args.n, seed=args.seed, oversample=oversample)
+    # written in the mesh's own frame (a file's, or a named object's canonical one), with
+    # the offset recorded so that t - origin gives the centred frame the model works in
+    origin = grasp_frame_origin(args.object, obj)
+    grasps = Grasp(centred.t + centred.t.new_tensor(origin), centred.q, centred.theta)
+    frame = "mesh file" if is_mesh_file(args.object) else "object"
+    path = save_grasps(args.out, grasps, model.hand, object=str(args.object), frame=frame, origin=origin,
+                       seed=args.seed, oversample=oversample)
+    print(f"wrote {len(grasps)} grasps for {obj.name} to {path} (in the {frame}'s frame)")
     if args.render:
         from nicag.sim.render import render_grasps
 
-        print(f"wrote {render_grasps(model.hand, obj, grasps, args.render)}")
+        print(f"wrote {render_grasps(model.hand, obj, centred, args.render)}")
     return 0

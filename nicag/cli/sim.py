@@ -18,13 +18,13 @@ def add_parser(sub) -> None:
     evaluate = actions.add_parser("eval", help="simulate grasps on an object and print the success rate")
     evaluate.add_argument("--hand", default="dlr_hit2", help="a registered hand name or a URDF path (default dlr_hit2)")
     evaluate.add_argument("--object", required=True, metavar="PATH",
-                          help="a mesh file (.obj .stl .ply .off) or an object name like household/mug_03")
+                          help="a mesh file (.obj .stl .ply .off; grasps in its own frame) or an object name "
+                               "like household/mug_03 (grasps in its centred frame)")
     evaluate.add_argument("--grasps", required=True, metavar="FILE",
                           help=".npz with t (N,3), q (N,4) w-x-y-z, theta (N,dof), or one array 'grasps' "
                                "(N, 7+dof); or a .npy (N, 7+dof)")
     evaluate.add_argument("--mesh-frame", action="store_true",
-                          help="grasps are in the mesh file's own frame (default: the object's, centred "
-                               "at its centre of mass, as nicag.objects loads it)")
+                          help="deprecated, no effect: grasps for a mesh file are always in its own frame")
     evaluate.add_argument("--render", metavar="PNG",
                           help=f"also draw the final state of the first {RENDER_LIMIT} grasps into this PNG")
     evaluate.add_argument("--out", metavar="JSON", help="write the per-grasp results here")
@@ -84,37 +84,53 @@ def load_grasps(path, dof: int, hand_name: str | None = None):
     return grasps
 
 
-def load_sim_object(spec: str, mesh_frame: bool):
-    """The object named by `--object`: a nicag GraspObject (centred) or, in the mesh
-    file's own frame, the file's mesh."""
-    from nicag.objects import as_object, load_object
+def load_sim_object(spec: str):
+    """(the object named by `--object`, centred at its centre of mass; where that centre
+    lies in the frame the grasps are given in: see `nicag.objects.grasp_frame_origin`)."""
+    from nicag.objects import grasp_frame_origin, load_object
 
-    if not mesh_frame:
-        return load_object(spec)
-    import trimesh
+    obj = load_object(spec)
+    return obj, grasp_frame_origin(spec, obj)
 
-    path = Path(spec)
-    if not path.is_file():
-        raise InputError(f"--mesh-frame needs a mesh file; {spec} is not a file")
+
+def recorded_origin(path):
+    """The `origin` a grasp file records (as `nicag generate` writes), or None."""
+    import numpy as np
+
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as exc:
-        raise InputError(f"cannot read mesh file {path}: {type(exc).__name__}: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(f"mesh file {path} holds no triangle mesh")
-    return as_object(mesh, name=path.stem, center=False)
+        with np.load(path, allow_pickle=False) as arrays:
+            origin = np.asarray(arrays["origin"], dtype=np.float64) if "origin" in arrays.files else None
+    except Exception:  # a .npy, or unreadable: load_grasps has already judged the file
+        return None
+    return origin if origin is not None and origin.shape == (3,) else None
 
 
 def run_eval(args) -> int:
     """`nicag sim eval`: print one line per grasp and the success rate."""
+    import sys
+
+    import numpy as np
+
+    from nicag.grasp import Grasp
     from nicag.hand import load_hand
     from nicag.io import write_text_atomic
     from nicag.sim import SimConfig, success_rate
     from nicag.sim.simulator import GraspSimulator
 
+    if args.mesh_frame:
+        print("note: --mesh-frame is deprecated and has no effect: grasps for a mesh file are always "
+              "in its own frame", file=sys.stderr)
     hand = load_hand(args.hand)
-    grasps = load_grasps(args.grasps, hand.spec.dof, hand.spec.name)
-    obj = load_sim_object(args.object, args.mesh_frame)
+    given = load_grasps(args.grasps, hand.spec.dof, hand.spec.name)
+    obj, origin = load_sim_object(args.object)
+    recorded = recorded_origin(args.grasps)
+    if recorded is not None and np.abs(recorded - origin).max() > 1e-5:  # 10 um: a resaved file still agrees
+        print(f"warning: {args.grasps} was written for a mesh whose centre of mass lies at "
+              f"{np.round(recorded, 4).tolist()} m in the grasps' frame; in {args.object}'s frame it lies at "
+              f"{np.round(origin, 4).tolist()} m: are these grasps for this object?", file=sys.stderr)
+    # simulated in the centred frame, so a mesh file and the same mesh moved anywhere give
+    # the same verdicts for the same grasps
+    grasps = Grasp(given.t - given.t.new_tensor(origin), given.q, given.theta)
     changes = {"collision": "hull" if args.hull else "parts"}
     if args.friction is not None:
         changes["friction"] = args.friction
@@ -136,6 +152,7 @@ def run_eval(args) -> int:
           f"with {hand.spec.name}; {wall:.2f} s simulating")
     if args.out:
         payload = {"hand": hand.spec.name, "object": str(args.object), "grasps": str(args.grasps),
+                   "origin": origin.tolist(),
                    "success_rate": success_rate(results), "results": [r.to_dict() for r in results]}
         write_text_atomic(args.out, json.dumps(payload, indent=1) + "\n")
         print(f"wrote {args.out}")

@@ -23,6 +23,7 @@ from nicag.data.errors import DatasetError
 from nicag.data.experience import DEFAULT_POINTS, SPLITS, GraspExperience, object_seed
 from nicag.data.synthesis import SynthesisConfig, _jsonable
 from nicag.errors import InputError
+from nicag.objects.household import DEFAULT_COUNT as HOUSEHOLD_COUNT
 
 SYNTHESIZER = "sample_and_close"
 
@@ -45,7 +46,9 @@ class DataPreset:
 
 PRESETS = {
     # minutes on a 2-core CPU: 12 household objects x 200 grasps
-    "quick": DataPreset("quick", objects_limit=12, grasps=200, min_grasps=200, set_size=36, workers=None,
+    # set_size is the household set's own default, so `nicag objects list household` shows
+    # the very set the stream is drawn from
+    "quick": DataPreset("quick", objects_limit=12, grasps=200, min_grasps=200, set_size=HOUSEHOLD_COUNT, workers=None,
                         synthesis=SynthesisConfig(max_attempts=4000, give_up_after=500)),
     # the paper's scale: 278 objects, about a million grasps; every core, or a Ray cluster
     "paper": DataPreset("paper", objects_limit=278, grasps=3600, min_grasps=1000, set_size=400, workers=None,

@@ -13,24 +13,30 @@ from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
 def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None,
                     temperature: float = 1.0, oversample: int = DEFAULT_OVERSAMPLE) -> Grasp:
-    """n grasps for a mesh (trimesh.Trimesh, GraspObject, or a mesh file path).
+    """n grasps for a mesh (trimesh.Trimesh, GraspObject, mesh file path or object name).
 
     `temperature` and `oversample` are those of `GraspCVAE.generate` (by default
     `nicag.model.cvae.DEFAULT_OVERSAMPLE` codes per grasp, the most self-consistent kept).
 
     The model works in an object frame centred at the centre of mass, as its training
-    objects are; the cloud is sampled there and the grasps are moved back into the
-    frame of the mesh as given. Seeded: the same seed gives the same grasps.
+    objects are; the cloud is sampled there and the grasps are moved back into the mesh's
+    own frame: a Trimesh's, a mesh file's (its origin and axes, in metres), or the
+    canonical frame of a GraspObject or named object (see `nicag.objects.grasp_frame_origin`).
+    Seeded: the same seed gives the same grasps.
     """
-    from nicag.objects import as_object, load_object
+    from nicag.objects import as_object, grasp_frame_origin, load_object
 
-    obj = load_object(str(mesh)) if isinstance(mesh, (str, Path)) else as_object(mesh)
+    if isinstance(mesh, (str, Path)):
+        obj = load_object(str(mesh))
+        offset = grasp_frame_origin(mesh, obj)
+    else:
+        obj, offset = as_object(mesh), np.zeros(3)
     centre = np.asarray(obj.mesh.center_mass, dtype=np.float64)
     points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
     model.eval()
     grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed),
                             temperature=temperature, oversample=oversample)
-    return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
+    return Grasp(grasps.t + torch.tensor(centre + offset, dtype=grasps.t.dtype), grasps.q, grasps.theta)
 
 
 def save_grasps(path: str | Path, grasps: Grasp, hand, **metadata) -> Path:

@@ -26,6 +26,8 @@ __all__ = [
     "check_watertight",
     "convex_parts",
     "default_cache_dir",
+    "grasp_frame_origin",
+    "is_mesh_file",
     "load_object",
     "load_object_set",
     "make_watertight",
@@ -63,26 +65,60 @@ def load_object_set(name: str, **params) -> ObjectSet:
     return objects
 
 
+def is_mesh_file(name) -> bool:
+    """Whether `load_object(name)` reads `name` as a mesh file (rather than an object name)."""
+    from nicag.objects.folder import MESH_SUFFIXES
+
+    path = Path(name)
+    return path.suffix.lower() in MESH_SUFFIXES or path.is_file()
+
+
+def grasp_frame_origin(name, obj: GraspObject):
+    """(3,) where `obj`'s centre of mass lies in the frame grasps for `name` are given in.
+
+    Grasps for a mesh are in that mesh's own frame: for a mesh file, the file's origin and
+    axes in metres (`obj.origin`, the offset `load_object` removed when it centred the
+    mesh); for an object name, the object's canonical frame, centred at its centre of
+    mass (zero). `obj` is `load_object(name)`; subtract the result from grasps' wrist
+    positions to move them into `obj`'s centred frame, add it to move them back.
+    """
+    import numpy as np
+
+    return np.array(obj.origin, dtype=np.float64) if is_mesh_file(name) else np.zeros(3)
+
+
 def load_object(name: str, **params) -> GraspObject:
     """One object by full name ('household/mug_03'), by mesh file path, or from a folder.
 
-    A name's first part is the object set, made with `params`. With `path=DIR` in
+    A name's first part is the object set, made with `params`. A procedural set whose
+    factory has a `size_for(name, **params)` attribute (household, adversarial) is made
+    just large enough to hold the name when `params` give no `n`, so every name of a set
+    of any size resolves (its objects do not change as `n` grows). With `path=DIR` in
     `params` the object is looked up in `folder(DIR, ...)` by full or short name. A
     path to an .obj, .stl, .ply or .off file is read like the `folder` set reads it.
+
+    The object is centred at its centre of mass; `obj.origin` is where that centre lies
+    in the frame of the mesh file (metres), zero for a procedural object.
     """
-    from nicag.objects.folder import MESH_SUFFIXES, load_mesh_file
+    from nicag.objects.folder import load_mesh_file
 
     if "path" in params:
         return load_object_set("folder", **params)[name]
-    path = Path(name)
-    if path.suffix.lower() in MESH_SUFFIXES or path.is_file():
-        return load_mesh_file(path, **params)
+    if is_mesh_file(name):
+        return load_mesh_file(Path(name), **params)
     set_name, _, short = name.partition("/")
     if not short:
         raise ObjectError(
             f"{name!r} is neither a mesh file nor an object name like 'household/mug_03'; "
             f"object sets: {', '.join(object_set_names())}"
         )
+    if "n" not in params:
+        from nicag import plugins
+
+        size_for = getattr(plugins.load(plugins.OBJECT_SETS, set_name), "size_for", None)
+        size = size_for(name, **params) if callable(size_for) else None
+        if size is not None:
+            params = {**params, "n": int(size)}
     return load_object_set(set_name, **params)[name]
 
 

@@ -20,6 +20,7 @@ asking for more objects than cells adds variants `adversarial/c<c>_d<d>_v<k>`.
 
 from __future__ import annotations
 
+import re
 from functools import partial
 
 import numpy as np
@@ -65,6 +66,30 @@ def adversarial(
     params = {"n": int(n), "seed": int(seed), "complexity_levels": int(complexity_levels),
               "difficulty_levels": int(difficulty_levels), "subdivisions": int(subdivisions)}
     return ObjectSet("adversarial", makers, params=params)
+
+
+def adversarial_size_for(name: str, complexity_levels: int = DEFAULT_LEVELS,
+                         difficulty_levels: int = DEFAULT_LEVELS, **params) -> int | None:
+    """The smallest `n` whose adversarial set (with these grid sizes) holds `name`
+    ('adversarial/c1_d2', 'c1_d2_v3'), None if no set does; objects do not change as `n`
+    grows, so the name resolves whatever size the set it came from had."""
+    match = re.fullmatch(r"(?:adversarial/)?c(\d+)_d(\d+)(?:_v(\d+))?", name)
+    if not match:
+        return None
+    c, d, variant = int(match[1]), int(match[2]), int(match[3] or 0)
+    canonical = f"c{c}_d{d}" + (f"_v{variant}" if variant else "")
+    if canonical != name.removeprefix("adversarial/"):
+        return None
+    try:
+        levels_c, levels_d = int(complexity_levels), int(difficulty_levels)
+    except (TypeError, ValueError):
+        return None  # the set itself will refuse these parameters
+    if not (0 <= c < levels_c and 0 <= d < levels_d):
+        return None
+    return variant * levels_c * levels_d + c * levels_d + d + 1
+
+
+adversarial.size_for = adversarial_size_for  # read by nicag.objects.load_object
 
 
 def make_adversarial_object(

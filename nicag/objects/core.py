@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-
+from collections import Counter
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
@@ -176,7 +176,8 @@ class ObjectSet:
         self.params = dict(params or {})
         self._names = [n for n, _ in makers]
         self._makers = [m for _, m in makers]
-        repeated = sorted({n for n in self._names if self._names.count(n) > 1})
+        counts = Counter(self._names)  # linear: a name may ask for a set of thousands
+        repeated = sorted(n for n, c in counts.items() if c > 1)
         if repeated:
             raise ObjectError(f"object set {name!r} has repeated names: {', '.join(repeated[:5])}")
         self._index = {n: k for k, n in enumerate(self._names)}

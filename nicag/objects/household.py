@@ -10,6 +10,7 @@ named `household/<kind>_<number:02d>`, and drawn from its own random stream seed
 
 from __future__ import annotations
 
+import re
 from functools import partial
 
 import numpy as np
@@ -19,13 +20,13 @@ from nicag.errors import InputError
 from nicag.objects.core import GraspObject, ObjectSet
 
 KINDS = ("box", "cylinder", "sphere", "ellipsoid", "capsule", "cone", "bottle", "mug", "bowl")
-DEFAULT_COUNT = 27  # three of each kind
+DEFAULT_COUNT = 36  # four of each kind: the set the quick data preset draws its stream from
 MIN_SIDE, MAX_SIDE = 0.04, 0.25  # metres
 SECTIONS = 48  # facets around revolved and round shapes: smooth enough, few faces for CoACD
 
 
 def household(n: int | None = None, seed: int = 0) -> ObjectSet:
-    """The `household` object set: `n` objects (default 27, three per kind) for `seed`."""
+    """The `household` object set: `n` objects (default 36, four per kind) for `seed`."""
     n = DEFAULT_COUNT if n is None else n
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
         raise InputError(f"household: n must be a positive integer, got {n!r}")
@@ -37,6 +38,22 @@ def household(n: int | None = None, seed: int = 0) -> ObjectSet:
         name = f"household/{kind}_{number:02d}"
         makers.append((name, partial(make_household_object, kind, number, int(seed), name)))
     return ObjectSet("household", makers, params={"n": int(n), "seed": int(seed)})
+
+
+def household_size_for(name: str, **params) -> int | None:
+    """The smallest `n` whose household set holds `name` ('household/mug_03' or 'mug_03'),
+    None if no set does. Objects do not change as `n` grows, so any larger set holds the
+    same object: this lets a name resolve whatever size the set it came from had."""
+    match = re.fullmatch(r"(?:household/)?([a-z]+)_(\d+)", name)
+    if not match or match[1] not in KINDS:
+        return None
+    kind, number = match[1], int(match[2])
+    if f"{kind}_{number:02d}" != f"{match[1]}_{match[2]}":  # 'mug_3' or 'mug_003' names nothing
+        return None
+    return number * len(KINDS) + KINDS.index(kind) + 1
+
+
+household.size_for = household_size_for  # read by nicag.objects.load_object
 
 
 def make_household_object(kind: str, number: int, seed: int = 0, name: str | None = None) -> GraspObject:
