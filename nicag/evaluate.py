@@ -18,49 +18,58 @@ class GraspQuality:
     """Metrics of n grasps on one object: success rate, mean penetration depth (cm) and
     volume (cm^3) as the paper reports them, and why the failures failed.
 
-    success_rate follows the paper's protocol, where a grasp pose that overlaps the object
-    is simulated like any other and the physics pushes the hand out; strict_success_rate
-    also counts as failed every grasp that starts deeper in the object than the
-    simulation config's `max_initial_penetration` (1 cm by default), the rule of the
-    synthesized data. Both come from the same simulation runs.
+    success_rate: the headline success test (`SimConfig()`, or the `sim_config` given:
+    held in six gravity directions after a 2 g shake, by two fingers, with the initial
+    overlap bounded on the real meshes). paper_success_rate: the same grasps under the
+    paper's protocol read literally (`paper_reading(sim_config)`: gravity along -z only,
+    any contact, no initial-penetration check), the lenient figure, reported beside the
+    headline and never instead. directions_held: the mean number of gravity directions
+    held (of `directions`). reasons: failure counts under the headline test.
+    success_test: `sim_config.success_test()`, which figures may be compared with.
     """
 
     object_name: str
     n: int
     success_rate: float
+    paper_success_rate: float
+    directions_held: float
+    directions: int
     penetration_depth_cm: float
     penetration_volume_cm3: float
-    strict_success_rate: float
     reasons: dict = field(default_factory=dict)
+    success_test: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
 
 
 def evaluate_grasps(hand, obj, grasps: Grasp, sim_config=None, pitch: float = 0.005) -> GraspQuality:
-    """Simulate `grasps` of `hand` on `obj` and measure their penetration."""
+    """Simulate `grasps` of `hand` on `obj` under the headline test and the paper's reading,
+    and measure their penetration (the deepest overlap of the two solids; object voxels at
+    `pitch` inside the hand)."""
     from nicag.contact import ContactEvaluator
     from nicag.objects import as_object
-    from nicag.sim import GraspSimulator, SimConfig
+    from nicag.sim import GraspSimulator, SimConfig, paper_reading, success_rate
 
     obj = as_object(obj)
-    sim_config = sim_config or SimConfig()
-    limit = sim_config.max_initial_penetration
+    sim_config = SimConfig.preset(sim_config) if isinstance(sim_config, str) else sim_config or SimConfig()
     flat = Grasp(*(x.reshape(-1, x.shape[-1]).double() for x in (grasps.t, grasps.q, grasps.theta)))
-    results = GraspSimulator(hand, obj, sim_config.replace(max_initial_penetration=None)).evaluate(flat)
+    results = GraspSimulator(hand, obj, sim_config).evaluate(flat)
+    paper = GraspSimulator(hand, obj, paper_reading(sim_config)).evaluate(flat)
     contact = ContactEvaluator(hand, obj, pitch=pitch)
-    depth = contact.penetration_depth(flat)
-    volume = contact.penetration_volume(flat)
-    successes = np.array([r.success for r in results], dtype=bool)
-    shallow = np.array([limit is None or r.initial_penetration <= limit for r in results], dtype=bool)
+    depth = contact.penetration_depth(flat) if len(results) else np.zeros(0)
+    volume = contact.penetration_volume(flat) if len(results) else np.zeros(0)
     return GraspQuality(
         object_name=obj.name,
         n=len(results),
-        success_rate=float(successes.mean()) if results else 0.0,
-        penetration_depth_cm=float(np.mean(depth) * 100),
-        penetration_volume_cm3=float(np.mean(volume) * 1e6),
-        strict_success_rate=float((successes & shallow).mean()) if results else 0.0,
+        success_rate=success_rate(results),
+        paper_success_rate=success_rate(paper),
+        directions_held=float(np.mean([r.directions_held for r in results])) if results else 0.0,
+        directions=len(sim_config.gravity_directions),
+        penetration_depth_cm=float(np.mean(depth) * 100) if len(results) else 0.0,
+        penetration_volume_cm3=float(np.mean(volume) * 1e6) if len(results) else 0.0,
         reasons=dict(Counter(r.reason for r in results if not r.success)),
+        success_test=sim_config.success_test(),
     )
 
 
@@ -114,12 +123,18 @@ def summarize(qualities: list[GraspQuality]) -> dict:
     """Means over objects (each object weighs the same, as in the paper's tables)."""
     if not qualities:
         return {"objects": 0}
+    from nicag.sim import check_same_success_test
+
+    for q in qualities[1:]:
+        check_same_success_test(qualities[0].success_test, q.success_test, qualities[0].object_name, q.object_name)
     return {
         "objects": len(qualities),
         "grasps": int(sum(q.n for q in qualities)),
         "success_rate": float(np.mean([q.success_rate for q in qualities])),
-        "strict_success_rate": float(np.mean([q.strict_success_rate for q in qualities])),
+        "paper_success_rate": float(np.mean([q.paper_success_rate for q in qualities])),
+        "directions_held": float(np.mean([q.directions_held for q in qualities])),
         "penetration_depth_cm": float(np.mean([q.penetration_depth_cm for q in qualities])),
         "penetration_volume_cm3": float(np.mean([q.penetration_volume_cm3 for q in qualities])),
         "reasons": dict(sum((Counter(q.reasons) for q in qualities), Counter())),
+        "success_test": qualities[0].success_test,
     }

@@ -93,7 +93,8 @@ def test_the_same_grasp_fails_without_friction(dlr, cylinder):
     (result,) = slippery.evaluate(wrap_grasp())
     assert not result.success
     assert result.reason in (SLIPPED, DROPPED)
-    assert result.object_displacement > 0.03
+    config = slippery.config
+    assert result.object_displacement > config.max_displacement or result.object_rotation > config.max_rotation
 
 
 def test_couplings_hold_in_simulation(simulator):
@@ -127,23 +128,25 @@ def test_a_hand_inside_the_object_is_rejected(simulator):
 
 def test_without_an_initial_penetration_limit_the_physics_resolves_the_overlap(dlr, cylinder):
     # the paper's protocol: an overlapping grasp pose is simulated like any other
-    lenient = GraspSimulator(dlr, cylinder, SimConfig(object_mass=MASS, max_initial_penetration=None))
+    lenient = GraspSimulator(dlr, cylinder, SimConfig.preset("paper").replace(object_mass=MASS))
     inside = nicag.Grasp(torch.tensor([-0.01, 0.0, -0.04]), torch.tensor([1.0, 0, 0, 0]), torch.tensor(dlr.spec.pregrasp))
     (result,) = lenient.evaluate(inside)
     assert result.reason != INITIAL_PENETRATION
     assert result.initial_penetration > 0.01 and result.sim_time > 0
 
 
-def test_strict_success_fails_a_held_grasp_that_starts_deep_in_the_object(dlr, cylinder):
+def test_the_paper_reading_holds_a_grasp_that_starts_deep_in_the_object(dlr, cylinder):
     from nicag.evaluate import evaluate_grasps
 
     g = wrap_grasp()
     deep = nicag.Grasp(g.t + torch.tensor([0.015, 0.0, 0.0]), g.q, g.theta)  # palm 1.5 cm into the cylinder
     quality = evaluate_grasps(dlr, cylinder, deep[None], sim_config=SimConfig(object_mass=MASS))
-    assert quality.success_rate == 1.0  # the paper's protocol: the physics pushes the hand out and it holds
-    assert quality.strict_success_rate == 0.0  # but it started deeper than 1 cm
+    assert quality.paper_success_rate == 1.0  # the paper's reading: the physics pushes the hand out and it holds
+    assert quality.success_rate == 0.0  # the headline: it started 1.5 cm deep
+    assert quality.reasons == {INITIAL_PENETRATION: 1}
     shallow = evaluate_grasps(dlr, cylinder, g[None], sim_config=SimConfig(object_mass=MASS))
-    assert shallow.success_rate == shallow.strict_success_rate == 1.0
+    assert shallow.success_rate == shallow.paper_success_rate == 1.0
+    assert shallow.directions_held == shallow.directions == 6
 
 
 def test_an_unstable_simulation_is_a_failed_result(dlr, cylinder, capfd):

@@ -72,10 +72,11 @@ class SimConfig:
     min_gravity_time: float = 0.1  # shortest: the object starts at rest, so it must get time to fall
     # shake, along (and about) the object frame's x, y and z in turn: wrist translation
     # amplitude * sin(2 pi f t) together with a turn of shake_rotation * sin(2 pi f t) about
-    # the object's centre; peak acceleration amplitude * (2 pi f)^2 = 19.7 m/s^2 (2 g)
-    shake_amplitude: float = 0.005  # m
-    shake_rotation: float = 0.15  # rad; peak angular acceleration 592 rad/s^2 at 10 Hz
-    shake_frequency: float = 10.0  # Hz
+    # the object's centre; peak acceleration amplitude * (2 pi f)^2 = 29.0 m/s^2 (3.0 g),
+    # which throws off an object merely resting on the palm (a 2 g shake at 10 Hz did not)
+    shake_amplitude: float = 0.015  # m
+    shake_rotation: float = 0.15  # rad; peak angular acceleration 290 rad/s^2
+    shake_frequency: float = 7.0  # Hz
     shake_periods: int = 1  # full sine periods per axis
     # at the end of every direction: at least this many distinct fingers (the thumb counts
     # as one; palm links never) touch the object; 0: any hand-object contact will do
@@ -202,6 +203,15 @@ def _describe(test: dict | None) -> str:
         return "an unrecorded one"
     changes = ", ".join(f"{k}={v}" for k, v in (test.get("changes") or {}).items())
     return f"{test.get('preset')!r} v{test.get('version')}" + (f" ({changes})" if changes else "")
+
+
+def paper_reading(config: SimConfig) -> SimConfig:
+    """`config` with the paper preset's protocol rules in place of its own, its scene
+    (friction, mass, timestep...) kept: the lenient figure reported beside the headline."""
+    headline, paper = SIM_PRESETS["headline"], SIM_PRESETS["paper"]
+    rules = {f.name: getattr(paper, f.name) for f in dataclasses.fields(SimConfig)
+             if getattr(paper, f.name) != getattr(headline, f.name)}
+    return config.replace(**rules)
 
 
 SIM_PRESETS = {
