@@ -288,9 +288,14 @@ def test_cli_eval_prints_results_and_writes_json(tmp_path, cylinder, capsys):
                  "--grasps", str(grasps), "--mass", str(MASS), "--out", str(out)])
     assert code == 0
     printed = capsys.readouterr().out
-    assert "held" in printed and "success rate 1.000 (1/1)" in printed
+    assert "held" in printed and "6/6" in printed and "success rate 1.000 (1/1)" in printed
+    assert "success test headline" in printed
     payload = json.loads(out.read_text())
     assert payload["success_rate"] == 1.0 and payload["results"][0]["success"] is True
+    assert payload["success_test"]["preset"] == "headline" and payload["results"][0]["directions_held"] == 6
+    assert main(["sim", "eval", "--object", str(mesh_path), "--grasps", str(grasps), "--mass", str(MASS),
+                 "--preset", "paper", "--quiet"]) == 0
+    assert "success test paper" in capsys.readouterr().out
 
     table = tmp_path / "table.npy"
     np.save(table, grasp.as_array()[None].numpy())

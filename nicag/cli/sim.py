@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from nicag.errors import InputError
@@ -12,7 +13,7 @@ RENDER_LIMIT = 16  # pictures in a --render grid; each is simulated again to dra
 
 def add_parser(sub) -> None:
     """Register `nicag sim` and its actions on an argparse subparsers object."""
-    parser = sub.add_parser("sim", help="grasp simulation (the paper's success test)")
+    parser = sub.add_parser("sim", help="grasp simulation (the success test)")
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
     evaluate = actions.add_parser("eval", help="simulate grasps on an object and print the success rate")
@@ -28,6 +29,10 @@ def add_parser(sub) -> None:
     evaluate.add_argument("--render", metavar="PNG",
                           help=f"also draw the final state of the first {RENDER_LIMIT} grasps into this PNG")
     evaluate.add_argument("--out", metavar="JSON", help="write the per-grasp results here")
+    evaluate.add_argument("--preset", default="headline", choices=("headline", "paper"),
+                          help="the success test: headline (six gravity directions, 3 g shake, two fingers, "
+                               "initial overlap bounded on the real meshes) or paper (the paper's protocol read "
+                               "literally, lenient); default headline")
     evaluate.add_argument("--friction", type=float, help="sliding friction (default 0.9)")
     evaluate.add_argument("--mass", type=float, help="object mass in kg (default: the object's own)")
     evaluate.add_argument("--hull", action="store_true", help="collide the object as one convex hull (faster, coarse)")
@@ -136,23 +141,26 @@ def run_eval(args) -> int:
         changes["friction"] = args.friction
     if args.mass is not None:
         changes["object_mass"] = args.mass
-    config = SimConfig(**changes)
+    config = SimConfig.preset(args.preset).replace(**changes)
     simulator = GraspSimulator(hand, obj, config)
     results = simulator.evaluate(grasps, progress=len(grasps) > 20 and not args.quiet)
     if not args.quiet:
-        print(f"{'grasp':>6}  {'result':<22}{'moved (mm)':>11}{'contacts':>9}{'overlap (mm)':>13}  links touching")
+        directions = len(config.gravity_directions)
+        print(f"{'grasp':>6}  {'result':<22}{'held in':>8}{'moved (mm)':>11}{'turned (deg)':>13}{'fingers':>8}"
+              f"{'overlap (mm)':>13}  links touching")
         for k, r in enumerate(results):
             verdict = "held" if r.success else r.reason
             links = ", ".join(r.touching_links)
-            print(f"{k:>6}  {verdict:<22}{r.object_displacement * 1000:>11.1f}{r.contacts:>9}"
-                  f"{r.initial_penetration * 1000:>13.1f}  {links}")
+            overlap = r.initial_depth if config.needs_overlap else r.initial_penetration
+            print(f"{k:>6}  {verdict:<22}{f'{r.directions_held}/{directions}':>8}{r.object_displacement * 1000:>11.1f}"
+                  f"{math.degrees(r.object_rotation):>13.1f}{r.touching_fingers:>8}{overlap * 1000:>13.1f}  {links}")
     held = sum(r.success for r in results)
     wall = sum(r.wall_time for r in results)
     print(f"success rate {success_rate(results):.3f} ({held}/{len(results)}) on {getattr(obj, 'name', args.object)} "
-          f"with {hand.spec.name}; {wall:.2f} s simulating")
+          f"with {hand.spec.name}, success test {config.label()}; {wall:.2f} s simulating")
     if args.out:
         payload = {"hand": hand.spec.name, "object": str(args.object), "grasps": str(args.grasps),
-                   "origin": origin.tolist(),
+                   "origin": origin.tolist(), "success_test": config.success_test(),
                    "success_rate": success_rate(results), "results": [r.to_dict() for r in results]}
         write_text_atomic(args.out, json.dumps(payload, indent=1) + "\n")
         print(f"wrote {args.out}")
