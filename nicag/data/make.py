@@ -162,7 +162,9 @@ def make_dataset(
 
     recipe = _jsonable({"objects": set_record, "objects_limit": limit, "grasps": per_object,
                         "min_grasps": minimum, "points": n_points, "seed": int(seed),
-                        "synthesizer": SYNTHESIZER, "synthesis": config.to_dict()})
+                        "synthesizer": SYNTHESIZER, "synthesis": config.to_dict(),
+                        # the success test the grasps passed: a folder made under another is not continued
+                        "success_test": config.sim_config().success_test()})
     sim = _jsonable(dataclasses.asdict(config.sim_config()))
     out = Path(out)
     if (out / MANIFEST).is_file():

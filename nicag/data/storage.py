@@ -386,6 +386,11 @@ class GraspDataset:
         values = {k: v for k, v in _sim_fields(self.manifest.get("sim") or {}).items() if k in known}
         return SimConfig(**values)
 
+    def success_test(self) -> dict | None:
+        """The success test the grasps passed (`SimConfig.success_test()`), None if unrecorded
+        (datasets made before it was recorded, or imported ones)."""
+        return (self.manifest.get("recipe") or {}).get("success_test")
+
     def hand(self):
         """The Hand (loaded by its registered name)."""
         from nicag.hand import load_hand
