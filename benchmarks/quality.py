@@ -1,5 +1,6 @@
 """Grasp quality of a trained model, as the paper measures it: 20 generated grasps per
-object, simulated with the success protocol and measured for penetration, on seen objects
+object, simulated with the headline success test (the paper's reading beside it) and
+measured for penetration, on seen objects
 (the dataset's, household) and unseen ones (adversarial), side by side with the dataset's
 own grasps and with random wrist poses around each object.
 
@@ -72,8 +73,13 @@ def main() -> None:
     from nicag.objects import load_object_set
 
     start = time.perf_counter()
+    from nicag.sim import check_same_success_test
+
     dataset = open_dataset(args.data)
     sim_config = dataset.sim_config()
+    # the dataset's own grasps are scored beside the model's: both under the test the data passed
+    check_same_success_test(dataset.success_test(), sim_config.success_test(), f"dataset {args.data}",
+                            "this evaluation")
     model = load_checkpoint(args.run)
     hand = model.hand
     experiences = [dataset.experience(name) for name in dataset.order]
@@ -86,17 +92,20 @@ def main() -> None:
     }
     print(f"model {args.run} on {len(seen)} seen (dataset) and {len(unseen)} unseen (adversarial) objects, "
           f"{args.n} grasps each")
-    print("SR: the paper's protocol (an overlapping start is simulated; the physics pushes the hand out);")
-    print(f"strict SR: also failed when the grasp starts over {100 * sim_config.max_initial_penetration:g} cm deep in the object")
-    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'strict SR %':>13}{'depth cm':>10}{'volume cm3':>12}"
-          f"{'spread cm':>11}")
+    print(f"SR: the headline success test ({sim_config.label()}): held in "
+          f"{len(sim_config.gravity_directions)} gravity directions through the shake by "
+          f"{sim_config.min_fingers} fingers, initial overlap under {1000 * sim_config.max_initial_depth:g} mm and "
+          f"{1e6 * sim_config.max_initial_volume:g} cm^3 on the real meshes")
+    print("paper SR: the paper's protocol read literally (gravity along -z only, any contact, no overlap check)")
+    print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'paper SR %':>12}{'dirs held':>11}{'depth cm':>10}"
+          f"{'volume cm3':>12}{'spread cm':>11}")
     for split, rows in results.items():
         for name, row in rows.items():
-            print(f"{split:<8}{name:<22}{100 * row['success_rate']:>8.1f}{100 * row['strict_success_rate']:>13.1f}"
-                  f"{row['penetration_depth_cm']:>10.2f}"
+            print(f"{split:<8}{name:<22}{100 * row['success_rate']:>8.1f}{100 * row['paper_success_rate']:>12.1f}"
+                  f"{row['directions_held']:>11.2f}{row['penetration_depth_cm']:>10.2f}"
                   f"{row['penetration_volume_cm3']:>12.2f}{row['wrist_spread_cm']:>11.1f}")
         sr, depth = PAPER[split]
-        print(f"{split:<8}{'paper IID-Offline':<22}{sr:>8.1f}{'':>13}{depth:>10.2f}")
+        print(f"{split:<8}{'paper IID-Offline':<22}{'':>8}{sr:>12.1f}{'':>11}{depth:>10.2f}")
     for split, rows in results.items():
         for name, row in rows.items():
             why = ", ".join(f"{k} {v}" for k, v in sorted(row["reasons"].items(), key=lambda kv: -kv[1]))
@@ -120,9 +129,8 @@ def render_generated(model, hand, objects, args, sim_config, split):
         grasps = generate_grasps(model, obj, n=args.n, seed=args.seed + k, temperature=args.temperature,
                                  oversample=args.oversample)
         name = obj.name.replace("/", "_")
-        # the paper's protocol, as evaluate_grasps simulates it: an overlapping start is run
         yield render_grasps(hand, obj, grasps[: args.render_grasps], folder / f"{split}_{name}.png",
-                            simulate=True, config=sim_config.replace(max_initial_penetration=None))
+                            simulate=True, config=sim_config)
 
 
 if __name__ == "__main__":

@@ -9,8 +9,9 @@ and each finger closes until it first touches; grasps where fewer than three fin
 reach the object are dropped. They are a realistic mix of holds, slips and drops, and
 every one runs the protocol through; their making is not timed. Rates are per CPU second of this process
 (time.process_time), so they are per core whatever else the machine runs.
---variants also times the settings the defaults were chosen against; --append adds
-the table, dated, to benchmarks/README.md under "Simulation".
+Every run times the headline success test (the default SimConfig) and the paper preset
+side by side on the same grasps; --variants also times the settings the defaults were
+chosen against; --append adds the table, dated, to benchmarks/README.md under "Simulation".
 """
 
 from __future__ import annotations
@@ -123,6 +124,7 @@ def time_protocol(simulator: GraspSimulator, grasps: nicag.Grasp) -> dict:
         reasons[r.reason or "held"] = reasons.get(r.reason or "held", 0) + 1
     held = [r.wall_time for r in results if r.success]
     return {"grasps_per_core_s": len(results) / cpu, "wall_per_grasp_ms": 1000 * wall / len(results),
+            "directions_held": float(np.mean([r.directions_held for r in results])),
             "held_ms": 1000 * float(np.mean(held)) if held else float("nan"),
             "protocol_steps_per_core_s": steps / cpu,
             "sim_s_per_grasp": steps * simulator.config.timestep / len(results),
@@ -149,9 +151,11 @@ def time_raw_steps(simulator: GraspSimulator, grasps: nicag.Grasp, results, step
     return out
 
 
-DEFAULT = "defaults: 2 ms, pyramidal cones"
+DEFAULT = "headline (defaults: 2 ms, pyramidal cones)"
+PAPER = "paper preset"
 VARIANTS = {
     DEFAULT: {},
+    PAPER: "paper",
     "5 no-slip passes": {"noslip_iterations": 5},
     "elliptic cones, impratio 10": {"elliptic_cones": True, "impratio": 10.0},
     "1 ms timestep": {"timestep": 0.001},
@@ -178,8 +182,9 @@ def main() -> None:
     grasps = sample_grasps(base, args.grasps, args.seed)
     rows = []
     raw = {}
-    for label, changes in VARIANTS.items() if args.variants else [(DEFAULT, {})]:
-        simulator = base if not changes else GraspSimulator(hand, obj, SimConfig(**changes))
+    for label, changes in VARIANTS.items() if args.variants else [(DEFAULT, {}), (PAPER, "paper")]:
+        config = SimConfig.preset(changes) if isinstance(changes, str) else SimConfig(**changes)
+        simulator = base if not changes else GraspSimulator(hand, obj, config)
         row = time_protocol(simulator, grasps)
         rows.append((label, row))
         if not changes:
@@ -187,14 +192,14 @@ def main() -> None:
 
     lines = [f"{hand.spec.name} on {name} ({parts} convex parts), {len(grasps)} sample-and-close grasps", "",
              "| settings | grasps/s/core | wall ms/grasp | ms per held grasp | sim s/grasp | steps/s/core (protocol) "
-             "| success | outcomes |",
-             "|---|---:|---:|---:|---:|---:|---:|---|"]
+             "| success | directions held | outcomes |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for label, row in rows:
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(row["reasons"].items()))
         lines.append(f"| {label} | {row['grasps_per_core_s']:.1f} | {row['wall_per_grasp_ms']:.1f} | "
                      f"{row['held_ms']:.1f} | "
                      f"{row['sim_s_per_grasp']:.2f} | {row['protocol_steps_per_core_s']:.0f} | "
-                     f"{row['success_rate']:.2f} | {outcomes} |")
+                     f"{row['success_rate']:.2f} | {row['directions_held']:.2f} | {outcomes} |")
     lines += ["", "| raw mj_step, default scene | steps/s/core |", "|---|---:|"]
     lines += [f"| {label} | {rate:.0f} |" for label, rate in raw.items()]
     table = "\n".join(lines)

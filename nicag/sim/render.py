@@ -114,7 +114,9 @@ def render_grasps(hand, obj, grasps, path, cols: int = 4, size=DEFAULT_SIZE, sim
     """Draw each grasp of `hand` on `obj` into one PNG grid at `path` (written atomically).
 
     simulate=False shows the hand placed at each grasp pose; simulate=True runs the
-    success protocol first and shows the final state, captioned with the verdict.
+    success test first (`config`, default the headline test) and shows the final state
+    (the end of the last gravity direction tried), captioned with the verdict and the
+    directions held.
     Returns the path. Raises RenderError when no OpenGL backend is available.
     """
     from nicag.io import atomic_path
@@ -128,7 +130,8 @@ def render_grasps(hand, obj, grasps, path, cols: int = 4, size=DEFAULT_SIZE, sim
         for k in range(len(t)):
             if simulate:
                 result = simulator.evaluate_one(t[k], q[k], theta[k])
-                labels.append(f"#{k} " + ("held" if result.success else result.reason))
+                held = f" {result.directions_held}/{len(simulator.config.gravity_directions)}"
+                labels.append(f"#{k} " + ("held" if result.success else result.reason) + (held if result.direction_reasons else ""))
                 if not np.isfinite(scene.data.qpos).all():
                     scene.reset()
                     scene.place(t[k], q[k], scene.hand.spec.couple(theta[k]))
