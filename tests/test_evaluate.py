@@ -29,6 +29,23 @@ def test_evaluate_grasps_reports_rates_and_penetration(dlr):
     assert quality.n == 6 and 0 <= quality.success_rate <= 1
     assert quality.penetration_depth_cm >= 0 and quality.penetration_volume_cm3 >= 0
     assert sum(quality.reasons.values()) == round(6 * (1 - quality.success_rate))
-    assert 0 <= quality.strict_success_rate <= quality.success_rate
+    assert 0 <= quality.paper_success_rate <= 1 and 0 <= quality.directions_held <= quality.directions == 6
+    assert quality.success_test["preset"] == "headline"
     total = summarize([quality, quality])
     assert total["objects"] == 2 and total["grasps"] == 12 and total["success_rate"] == quality.success_rate
+    assert total["paper_success_rate"] == quality.paper_success_rate
+
+
+def test_summaries_refuse_figures_of_different_success_tests(dlr):
+    import dataclasses
+
+    import pytest
+
+    from nicag.errors import InputError
+    from nicag.sim import SimConfig
+
+    obj = as_object(trimesh.creation.box(extents=(0.06, 0.06, 0.1)), center=True)
+    headline = evaluate_grasps(dlr, obj, random_wrist_grasps(dlr, obj, 2, seed=2))
+    paper = dataclasses.replace(headline, success_test=SimConfig.preset("paper").success_test())
+    with pytest.raises(InputError, match="cannot be compared"):
+        summarize([headline, paper])
