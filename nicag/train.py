@@ -124,20 +124,23 @@ def evaluate_loss(model, kinematics, samples: SampleSet, weights: LossWeights = 
                        ("total", "vertices", "joints", "translation", "rotation", "kl")))
 
 
-def _save_state(path: Path, **state) -> None:
-    from nicag.io import atomic_path
+STATE_FORMAT = "nicag-training-state"
 
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
+
+def _save_state(path: Path, **state) -> None:
+    from nicag.sealed import save_sealed
+
+    save_sealed(path, state, STATE_FORMAT)
 
 
 def _load_state(path: Path) -> dict:
     from nicag.errors import CheckpointError
+    from nicag.sealed import load_sealed
 
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"training state {path} is corrupt ({type(exc).__name__}: {exc}); delete it to start over") from None
+        return load_sealed(path, STATE_FORMAT, "training state")
+    except CheckpointError as exc:
+        raise CheckpointError(f"{exc}; delete it to start over") from None
 
 
 def train_model(model, train: SampleSet, val: SampleSet | None = None, config: TrainConfig | None = None,

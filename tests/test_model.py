@@ -12,6 +12,7 @@ from nicag._fields import replace_checked
 from nicag.errors import CheckpointError, InputError
 from nicag.losses import LossWeights, grasp_loss, learnability, model_loss
 from nicag.model import GraspCVAE, load_checkpoint, make_model_config, save_checkpoint
+from nicag.sealed import load_sealed
 from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix
 from nicag.train import SampleSet, TrainConfig, evaluate_loss, train_model
 from model_helpers import TINY, cloud, random_grasps
@@ -197,9 +198,9 @@ def test_checkpoint_round_trip_and_refusals(dlr, tmp_path):
 def test_a_checkpoint_written_before_the_newer_fields_predicts_the_wrist_in_the_object_frame(dlr, tmp_path):
     model = GraspCVAE(dlr, replace_checked(TINY, translation_reference="wrist", canonical_heading=False)).eval()
     path = save_checkpoint(model, tmp_path / "old.pt")
-    payload = torch.load(path, weights_only=True)
+    payload = load_sealed(path, "nicag-checkpoint", "checkpoint")
     del payload["config"]["translation_reference"], payload["config"]["canonical_heading"]
-    torch.save(payload, path)
+    torch.save(payload, path)  # as files were written then: the bare payload, no digest
     config = load_checkpoint(path).config
     assert config.translation_reference == "wrist" and config.canonical_heading is False
 

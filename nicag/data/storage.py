@@ -20,6 +20,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+from nicag.checksum import mismatch_message, sha256_file, verify
 from nicag.data.errors import DatasetError
 from nicag.data.experience import GraspExperience, SPLITS
 
@@ -43,15 +44,6 @@ ARRAYS = {
     "mesh_faces": ("i", ("F", 3)),
 }
 SCALARS = ("format", "version", "name", "seed", "density")
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def experience_file_name(name: str, taken: set[str] = frozenset()) -> str:
@@ -363,10 +355,7 @@ class GraspDataset:
         entry = self.entry(name)
         path = self.path / entry["file"]
         if self.verify and path.is_file():
-            digest = sha256_file(path)
-            if digest != entry.get("sha256"):
-                raise DatasetError(f"{path}: sha256 {digest[:12]}... does not match the manifest's "
-                                   f"{str(entry.get('sha256'))[:12]}... (the file changed or is corrupt)")
+            verify(path, sha256_file(path), entry.get("sha256"), DatasetError, "the manifest's")
         return read_experience(path, self.dof, self._couplings, name, self.points or None)
 
     def stream(self, seed: int | None = None):
@@ -451,8 +440,7 @@ def validate_dataset(path: str | Path) -> list[str]:
             continue
         digest = sha256_file(file)
         if digest != entry.get("sha256"):
-            problems.append(f"{file}: bad checksum (sha256 {digest[:12]}..., the manifest says "
-                            f"{str(entry.get('sha256'))[:12]}...)")
+            problems.append(mismatch_message(file, digest, entry.get("sha256"), "the manifest's"))
         try:
             arrays = _load_arrays(file)
         except DatasetError as exc:

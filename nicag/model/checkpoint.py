@@ -1,4 +1,5 @@
-"""Checkpoints: a torch state dict plus the config and hand name, read with weights_only=True."""
+"""Checkpoints: a torch state dict plus the config and hand name, sealed with the sha256 of
+their payload (nicag.sealed) and read with weights_only=True."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import torch
 from nicag.errors import CheckpointError, NicagError
 
 FORMAT = "nicag-checkpoint"
-VERSION = 1
+VERSION = 1  # of the payload; the seal around it has its own (nicag.sealed)
 
 
 def save_checkpoint(model, path: str | Path, extra: dict | None = None) -> Path:
@@ -18,7 +19,7 @@ def save_checkpoint(model, path: str | Path, extra: dict | None = None) -> Path:
     `extra` holds plain data (numbers, strings, lists, dicts, tensors), e.g. the training
     history or a strategy's state.
     """
-    from nicag.io import atomic_path
+    from nicag.sealed import save_sealed
 
     payload = {
         "format": FORMAT,
@@ -28,23 +29,19 @@ def save_checkpoint(model, path: str | Path, extra: dict | None = None) -> Path:
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "extra": extra or {},
     }
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
-    return path
+    return save_sealed(path, payload, FORMAT)
 
 
 def read_checkpoint(path: str | Path) -> dict:
-    """The checkpoint's contents, checked; raises CheckpointError naming the file."""
+    """The checkpoint's contents, its digest checked; raises CheckpointError naming the file."""
+    from nicag.sealed import load_sealed
+
     path = Path(path)
     if path.is_dir():
         path = path / "model.pt"
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # truncated zip, pickle errors, foreign objects
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a nicag checkpoint: {type(exc).__name__}: {exc}") from None
+    payload = load_sealed(path, FORMAT, "checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint {path} is not a nicag checkpoint")
     if payload.get("version") != VERSION:
