@@ -37,3 +37,14 @@ def verify(path, found: str, expected, error: type[Exception] = NicagError, reco
     """Raise `error` with mismatch_message unless `found` is `expected`."""
     if found != expected:
         raise error(mismatch_message(path, found, expected, recorded_by))
+
+
+def folder_digest(path: str | Path, suffixes: tuple[str, ...] | None = None) -> str:
+    """One sha256 over the names and contents of the files under `path` (those ending in
+    `suffixes`, or all), so a changed, added or removed file changes it."""
+    root = Path(path)
+    digest = hashlib.sha256()
+    for file in sorted(p for p in root.rglob("*") if p.is_file()):
+        if suffixes is None or file.suffix.lower() in suffixes:
+            digest.update(f"{file.relative_to(root).as_posix()}\0{sha256_file(file)}\n".encode())
+    return digest.hexdigest()

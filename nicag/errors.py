@@ -41,3 +41,8 @@ class ObjectError(InputError):
 
 class CheckpointError(NicagError):
     """A checkpoint is missing, corrupt, or belongs to another hand."""
+
+
+class JobError(NicagError):
+    """A folder holds the output of another job (other inputs, options or command), or of
+    no nicag job at all."""

@@ -6,9 +6,12 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Callable
 
 import torch
 
+from nicag.counts import positive_int
+from nicag.errors import InputError
 from nicag.io import write_text_atomic
 
 
@@ -20,33 +23,61 @@ def union_samples(dataset, split: str):
 
 
 def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quick", epochs: int | None = None,
-                  seed: int = 0, progress: bool = True) -> dict:
+                  seed: int = 0, progress: bool = True, restart: bool = False,
+                  log: Callable[[str], None] | None = None) -> dict:
     """Train IID-Offline on a dataset folder into `run_dir`; resumable.
 
-    Writes `model.pt` (the checkpoint), `log.jsonl` (one record per epoch), `loss.png`
-    (the curves) and `summary.json` (test loss per experience and overall). A run killed
-    midway continues from `state.pt`; a finished run is not trained again.
+    Writes `job.json` (what the run is made from: nicag.jobs), `model.pt` (the checkpoint),
+    `log.jsonl` (one record per epoch), `loss.png` (the curves) and `summary.json` (test
+    loss per experience and overall). A run killed midway continues from `state.pt` when
+    given the same dataset and options; a finished run is not trained again; a run folder
+    of another dataset or other options is refused (JobError) unless `restart`, which
+    deletes it and starts over. `log` receives messages such as "resuming at epoch ...".
     """
+    from nicag.data.errors import DatasetError
     from nicag.data.storage import open_dataset
+    from nicag.jobs import Job, claim_folder, input_record
+    from nicag.train import TRAIN_PRESETS
+
+    say = log or (lambda message: None)
+    if preset not in TRAIN_PRESETS:
+        raise InputError(f"unknown training preset {preset!r}; presets: {', '.join(TRAIN_PRESETS)}")
+    if epochs is not None:
+        positive_int(epochs, "epochs")
+    # inputs first: a run that cannot start leaves no folder behind
+    dataset = open_dataset(data_dir)
+    if len(dataset) == 0:
+        raise DatasetError(f"{data_dir}: the dataset has no experiences"
+                           f"{'' if dataset.complete else ' yet (its `nicag data make` run was stopped early)'}")
+    config = dataclasses.replace(TRAIN_PRESETS[preset], seed=seed, **({"epochs": epochs} if epochs else {}))
+    job = Job("nicag train", inputs={"data": input_record(data_dir, dataset.digest())},
+              options={"strategy": "iid_offline", "preset": preset, "epochs": config.epochs, "seed": seed})
+    run = Path(run_dir)
+    claim = claim_folder(run, job, restart=restart)
+    summary_path = run / "summary.json"
+    if claim.resuming and summary_path.exists():
+        say(f"{run}: finished before, nothing to do")
+        return json.loads(summary_path.read_text())
+    with claim.writing():
+        return _train(dataset, data_dir, run, preset, config, seed, progress, say)
+
+
+def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progress: bool, say) -> dict:
+    from nicag.data.errors import DatasetError
     from nicag.model import GraspCVAE, make_model_config, save_checkpoint
     from nicag.plotting import plot_training_curves
-    from nicag.train import TRAIN_PRESETS, evaluate_loss, stalled, train_model
+    from nicag.train import evaluate_loss, stalled, train_model
 
-    run = Path(run_dir)
     summary_path = run / "summary.json"
-    if summary_path.exists():
-        return json.loads(summary_path.read_text())
-    run.mkdir(parents=True, exist_ok=True)
-    dataset = open_dataset(data_dir)
     hand = dataset.hand()
-    config = TRAIN_PRESETS[preset]
-    config = dataclasses.replace(config, seed=seed, **({"epochs": epochs} if epochs else {}))
     torch.manual_seed(seed)
     model = GraspCVAE(hand, make_model_config(preset, num_points=dataset.points or 1024))
     train, val = union_samples(dataset, "train"), union_samples(dataset, "val")
+    if len(train) == 0:
+        raise DatasetError(f"{data_dir}: the dataset has no training grasps")
     state = run / "state.pt"
     history = train_model(model, train, val, config, log_path=run / "log.jsonl", progress=progress,
-                          description="IID-Offline", resume_path=state)
+                          description="IID-Offline", resume_path=state, report=say)
     kin = hand.kinematics(dtype=torch.float32)
     per_object = {}
     for name in dataset.order:

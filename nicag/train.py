@@ -145,13 +145,15 @@ def _load_state(path: Path) -> dict:
 
 def train_model(model, train: SampleSet, val: SampleSet | None = None, config: TrainConfig | None = None,
                 log_path: str | Path | None = None, progress: bool = True, description: str = "train",
-                resume_path: str | Path | None = None) -> list[dict]:
+                resume_path: str | Path | None = None, report=None) -> list[dict]:
     """Train in place; return one record per epoch (also appended to `log_path` as JSON lines).
 
     The best weights by validation loss (training loss without a validation set) are
     restored at the end; with `config.weight_average`, those are the averaged weights.
     With `resume_path`, the whole training state is written there after every epoch, and
-    a run that finds it continues from it: a killed run loses at most the epoch it was in.
+    a run that finds it continues from it: a killed run loses at most the epoch it was in,
+    and `log_path` is cut back to the epochs the state holds. `report` (a callable) is told
+    where a run resumes.
     """
     from tqdm.auto import tqdm
 
@@ -178,6 +180,14 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
         if average is not None and state.get("weight_average") is not None:
             average.load_state_dict(state["weight_average"])
         first = len(history)
+        if report is not None:
+            more = first < config.epochs and stale < config.early_stop_patience
+            report(f"{resume_path.parent}: resuming at epoch {first + 1} of {config.epochs}" if more else
+                   f"{resume_path.parent}: resuming after its last epoch ({first}), to finish the run")
+        if log_path:  # an epoch logged after the last saved state is run again: log it once
+            from nicag.io import write_text_atomic
+
+            write_text_atomic(log_path, "".join(json.dumps(r) + "\n" for r in history))
     log = open(log_path, "a") if log_path else None
     bar = tqdm(range(first, config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True,
                initial=first, total=config.epochs)

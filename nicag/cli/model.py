@@ -6,12 +6,20 @@ import sys
 
 
 def add_parser(sub) -> None:
+    from nicag.cli.options import count
+
     train = sub.add_parser("train", help="train the grasp model IID-Offline on a dataset (resumable)")
-    train.add_argument("--data", required=True, help="a dataset folder made by `nicag data make`")
-    train.add_argument("--out", required=True, help="run folder: model.pt, log.jsonl, loss.png, summary.json")
-    train.add_argument("--preset", choices=("quick", "paper"), default="quick")
-    train.add_argument("--epochs", type=int, help="override the preset's epoch count")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--data", required=True, metavar="DIR", help="a dataset folder made by `nicag data make`")
+    train.add_argument("--out", required=True, metavar="RUN",
+                       help="run folder: job.json, model.pt, log.jsonl, loss.png, summary.json; an existing run "
+                            "continues only with the same --data, --preset, --epochs and --seed")
+    train.add_argument("--preset", choices=("quick", "paper"), default="quick",
+                       help="training settings: quick (minutes on a CPU) or paper (the paper's); default quick")
+    train.add_argument("--epochs", type=count, metavar="N",
+                       help="epochs to train at most (default: the preset's, quick 300, paper 150)")
+    train.add_argument("--seed", type=int, default=0, help="seed of the model's weights and the batches (default 0)")
+    train.add_argument("--restart", action="store_true",
+                       help="delete the run in --out, if it is another (or this) training job, and start over")
     train.set_defaults(run=run_train)
     gen = sub.add_parser("generate", help="generate grasps for a mesh with a trained model")
     gen.add_argument("--checkpoint", required=True, help="a checkpoint file or a run folder holding model.pt")
@@ -28,12 +36,18 @@ def add_parser(sub) -> None:
 
 
 def run_train(args) -> int:
+    from pathlib import Path
+
     from nicag.offline import train_offline
 
-    summary = train_offline(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed)
+    finished = (Path(args.out) / "summary.json").is_file()
+    summary = train_offline(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed,
+                            restart=args.restart, log=lambda message: print(message, file=sys.stderr))
+    finished = finished and not args.restart
     print(f"IID-Offline on {summary['train_samples']} training samples, {summary['epochs_run']} epochs: "
           f"mean test loss {summary['test_loss']:.4f} over {len(summary['test_loss_per_experience'])} experiences")
-    print(f"wrote {args.out}/model.pt, log.jsonl, loss.png, summary.json")
+    if not finished:
+        print(f"wrote {args.out}/model.pt, log.jsonl, loss.png, summary.json")
     if summary.get("warning"):
         print(f"warning: {summary['warning']}", file=sys.stderr)
     return 0

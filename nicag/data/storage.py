@@ -386,6 +386,15 @@ class GraspDataset:
 
         return load_hand(self.hand_name)
 
+    def digest(self) -> str:
+        """One sha256 of the dataset's contents (hand, points, stream order and each
+        experience file's sha256): what a job that reads the dataset records of it."""
+        from nicag.checksum import sha256_bytes
+
+        content = {"hand": self.manifest["hand"], "points": self.points, "order": self.order,
+                   "experiences": [[e["name"], e.get("sha256")] for e in self.manifest["experiences"]]}
+        return sha256_bytes(json.dumps(content, sort_keys=True).encode())
+
     def summary(self) -> dict:
         """Counts for listings: experiences, grasps per split, skipped objects."""
         splits = {s: sum(e.get("splits", {}).get(s, 0) for e in self._entries.values()) for s in SPLITS}
@@ -411,9 +420,9 @@ def open_dataset(path: str | Path, verify: bool = True) -> GraspDataset:
 def validate_dataset(path: str | Path) -> list[str]:
     """Every problem found in a dataset folder, each naming the file and what is wrong.
 
-    Checked: the manifest (present, JSON, format, version, hand); per experience: the file
-    exists, its sha256 matches, it reads as .npz, its arrays have the documented names,
-    dtypes and shapes, no NaN or inf, theta has the hand's dof, couplings hold, quaternions
+    Checked: the manifest (present, JSON, format, version, hand, at least one experience);
+    per experience: the file exists, its sha256 matches, it reads as .npz, its arrays have
+    the documented names, dtypes and shapes, at least one grasp, no NaN or inf, theta has the hand's dof, couplings hold, quaternions
     are unit, split labels are 0/1/2, and the stream order names exactly the experiences.
     An empty list means the dataset is sound.
     """
@@ -431,6 +440,11 @@ def validate_dataset(path: str | Path) -> list[str]:
     elif len(hand.get("joint_names", [])) != dof:
         problems.append(f"{path / MANIFEST}: {len(hand.get('joint_names', []))} joint names for dof {dof}")
     couplings = _indexed_couplings(hand)
+    if not manifest["experiences"]:
+        state = "" if manifest.get("complete") else ", and its run has not finished (stopped early?)"
+        skipped = len(manifest.get("skipped") or [])
+        problems.append(f"{path / MANIFEST}: the dataset has no experiences"
+                        f"{f' ({skipped} objects skipped)' if skipped else ''}{state}")
     names = []
     for entry in manifest["experiences"]:
         file = path / str(entry.get("file", ""))
@@ -451,6 +465,8 @@ def validate_dataset(path: str | Path) -> list[str]:
             found.append(f"holds object {str(arrays['name'])!r}, the manifest says {entry.get('name')!r}")
         if "t" in arrays and len(arrays["t"]) != entry.get("grasps"):
             found.append(f"holds {len(arrays['t'])} grasps, the manifest says {entry.get('grasps')}")
+        elif "t" in arrays and len(arrays["t"]) == 0:
+            found.append("holds no grasps")
         problems += [f"{file}: {p}" for p in found]
     if sorted(map(str, manifest["order"])) != sorted(map(str, names)):
         problems.append(f"{path / MANIFEST}: the stream order does not list exactly the experiences")
