@@ -1,0 +1,127 @@
+"""A hand as seen by grasp optimization: contact pads and a sphere cover of its links.
+
+Everything is in link frames, derived from the URDF geometry and the HandFrames, so any
+registered hand works:
+
+- pads: one point per finger link on its inner (palmar) side, the side that leads when
+  the finger closes; the optimizer pulls a few of them onto the object;
+- spheres: every link's collision geometry covered by spheres (a sphere is itself, a
+  cylinder a row of spheres of its radius, a box or mesh a grid of spheres of half its
+  thinnest extent, inside its box; spaced half a radius, so the cover's surface lies
+  within a tenth of a radius of the true one), for the object-inside-hand and finger-finger terms;
+- the opposing finger: the one whose pads close against the mean of the others (the thumb).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HandSpheres:
+    """pad_link (P,) link index (kinematics order), pad_point (P, 3) local, pad_finger (P,),
+    pad_distal (P,) bool (the last link of its finger); sphere_link (S,), sphere_centre
+    (S, 3) local, sphere_radius (S,), sphere_finger (S,) (-1: palm); opposing: finger index."""
+
+    pad_link: np.ndarray
+    pad_point: np.ndarray
+    pad_finger: np.ndarray
+    pad_distal: np.ndarray
+    sphere_link: np.ndarray
+    sphere_centre: np.ndarray
+    sphere_radius: np.ndarray
+    sphere_finger: np.ndarray
+    opposing: int
+
+
+def hand_spheres(hand, frames, pad_links: int = 2) -> HandSpheres:
+    """The pads of the last `pad_links` links of every finger, and the sphere cover."""
+    import torch
+
+    spec = hand.spec
+    kin = hand.kinematics(dtype=torch.float64)
+    fingers = list(frames.fingers)
+    depth = _link_depths(hand)
+    link_index = {name: k for k, name in enumerate(kin.link_names)}
+    open_theta = torch.tensor(spec.pregrasp)
+    nearly_closed = torch.tensor(spec.couple(spec.pregrasp + 0.2 * (spec.closed - spec.pregrasp)))
+    with torch.no_grad():
+        poses_open, points_open = (x.numpy() for x in kin.link_poses_and_surface_points(open_theta))
+        points_closing = kin.surface_points(nearly_closed).numpy()
+    surface_link = np.array(kin.surface_links)
+
+    pad_link, pad_point, pad_finger, pad_distal, pad_motion = [], [], [], [], []
+    for f, finger in enumerate(fingers):
+        links = sorted((link for link in spec.geometry_links if frames.link_finger.get(link) == finger),
+                       key=lambda link: depth[link])
+        for k, link in enumerate(links[-pad_links:]):
+            mask = surface_link == link
+            pose = poses_open[link_index[link]]
+            motion = (points_closing[mask] - points_open[mask]).mean(0)
+            if np.linalg.norm(motion) < 1e-9:
+                continue  # a link that does not move when the hand closes has no inner side
+            local = (points_open[mask] - pose[:3, 3]) @ pose[:3, :3]
+            lead = pose[:3, :3].T @ motion / np.linalg.norm(motion)
+            centre = local.mean(0)  # the link's middle, pushed out to its leading face
+            pad_link.append(link_index[link])
+            pad_point.append(centre + ((local @ lead).max() - centre @ lead) * lead)
+            pad_finger.append(f)
+            pad_distal.append(k == len(links[-pad_links:]) - 1)
+            pad_motion.append(motion / np.linalg.norm(motion))
+    pad_finger_a, pad_motion_a = np.array(pad_finger), np.array(pad_motion)
+    # the opposing finger: its pads' closing motion points most against the others'
+    agreement = [pad_motion_a[pad_finger_a == f].mean(0) @ pad_motion_a[pad_finger_a != f].mean(0)
+                 if (pad_finger_a == f).any() and (pad_finger_a != f).any() else math.inf
+                 for f in range(len(fingers))]
+
+    sphere_link, centre, radius, sphere_finger = [], [], [], []
+    for link in spec.geometry_links:
+        finger = frames.link_finger.get(link)
+        for geometry in hand.urdf_info.geometry[link]:
+            for c, r in _cover(geometry):
+                sphere_link.append(link_index[link])
+                centre.append(c)
+                radius.append(r)
+                sphere_finger.append(fingers.index(finger) if finger in fingers else -1)
+    return HandSpheres(np.array(pad_link), np.array(pad_point), pad_finger_a, np.array(pad_distal),
+                       np.array(sphere_link), np.array(centre), np.array(radius), np.array(sphere_finger),
+                       int(np.argmin(agreement)))
+
+
+def _cover(geometry) -> list[tuple[np.ndarray, float]]:
+    """(centre in the link frame, radius) of spheres inside one collision geometry."""
+    origin = np.asarray(geometry.origin, dtype=np.float64)
+    if geometry.kind == "sphere":
+        local = [(np.zeros(3), float(geometry.size[0]))]
+    elif geometry.kind == "cylinder":  # along the geometry's z
+        r, length = (float(v) for v in geometry.size)
+        n = max(1, int(math.ceil(max(length - 2 * r, 0.0) / (r / 2))) + 1)
+        half = max(length / 2 - r, 0.0)
+        local = [(np.array([0.0, 0.0, z]), r) for z in np.linspace(-half, half, n)]
+    else:  # box, or a mesh by its bounding box
+        if geometry.kind == "box":
+            low, high = -np.asarray(geometry.size) / 2, np.asarray(geometry.size) / 2
+        else:
+            from nicag.geometry import geometry_mesh
+
+            mesh = geometry_mesh(geometry)
+            bounds = np.linalg.inv(origin) @ np.c_[mesh.bounds, np.ones(2)].T
+            low, high = bounds[:3].min(1), bounds[:3].max(1)
+        r = float((high - low).min() / 2)
+        axes = [np.linspace(lo + r, hi - r, max(1, int(math.ceil((hi - lo - 2 * r) / (r / 2))) + 1))
+                for lo, hi in zip(low, high)]
+        local = [(np.array(p), r) for p in np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)]
+    return [(origin[:3, :3] @ c + origin[:3, 3], r) for c, r in local]
+
+
+def _link_depths(hand) -> dict:
+    """{link: joints between it and the root}."""
+    parent = {j.child: j.parent for j in hand.urdf_info.joints}
+
+    def depth(link):
+        return 0 if link not in parent else 1 + depth(parent[link])
+
+    return {link: depth(link) for link in hand.urdf_info.links}

@@ -1,0 +1,415 @@
+"""Grasp synthesis by energy optimization (the `optimize` synthesizer).
+
+One batch of candidates is made in four steps:
+
+1. initialization: per pose an approach direction d (uniform on the sphere) and a roll
+   about it; the palm normal along d, the grasp centre on the line through a point near
+   the object's centre (`aim_spread` of its extents), the object's face toward the hand
+   `standoff` before the mean pad of the open fingers (the opposing finger's pads then
+   lie beyond the object, so that closing wraps the hand around it); the
+   fingers at the pre-grasp blended toward closed by `preshape`, each free joint moved by
+   up to `joint_noise` of its range; `contacts` pads chosen per pose, the opposing
+   finger's (the thumb's) last pad and `contacts - 1` pads of other fingers at random;
+2. annealing (nicag.data.anneal) of the grasp energy (nicag.data.grasp_energy) over the
+   wrist translation, rotation and free joints of the whole batch, `steps` steps;
+3. the cheap rejection: a pose is simulated only when every pad is within
+   `max_pad_distance` of the surface, no hand point is deeper than `max_field_depth` in
+   the object's distance field and the fingers overlap each other by less than
+   `max_self_penetration`; the rest are rejected with their reason;
+4. the grasp (joints clamped to their limits, couplings applied) is kept when its hand
+   penetrates the object less than `max_penetration_depth` (nicag.contact), it succeeds
+   in simulation and `min_fingers` fingers touch the object at the end.
+
+Batches go on until `n_grasps` grasps are kept, `max_attempts` poses are spent, or from
+`give_up_after` poses on the grasps still required are out of reach even at
+`reach_optimism` times the acceptance so far. Every random draw comes from the seed (one
+generator per batch) and torch runs on one thread here, so a seed gives the same grasps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from nicag._fields import replace_checked
+from nicag.data.synthesis import SynthesisResult, _grasps, _jsonable, _metrics, _sim_fields
+from nicag.errors import InputError
+
+_COUNTS = ("batch_size", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
+           "field_samples")
+_NON_NEGATIVE = ("aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
+                 "noise", "max_pad_distance", "max_field_depth", "max_self_penetration", "max_penetration_depth")
+_POSITIVE = ("step_translation", "step_rotation", "step_joints", "final_step", "rms_decay", "field_pitch",
+             "field_margin", "penetration_pitch")
+
+
+@dataclass(frozen=True)
+class OptimizeConfig:
+    """Every number of optimization synthesis. Lengths in metres, angles in radians.
+
+    `sim` holds SimConfig fields that differ from the defaults; the stored grasps
+    re-simulate under exactly that configuration. See the module docstring for the rest.
+    """
+
+    batch_size: int = 128  # poses optimized together
+    steps: int = 300  # annealing steps per batch
+    contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more)
+    pad_links: int = 2  # last links of each finger that carry a pad
+    # initialization
+    aim_spread: float = 0.1  # std of the aim point, as a fraction of the object's extents
+    standoff: tuple = (-0.01, 0.01)  # gap between the open fingers' pads and the object's face
+    preshape: tuple = (0.0, 0.3)  # blend from the pre-grasp toward the closed configuration
+    joint_noise: float = 0.1  # each free joint moved by up to this fraction of its range
+    # energy
+    w_dis: float = 100.0
+    w_pen: float = 100.0
+    w_spen: float = 10.0
+    w_joints: float = 10.0  # stiff: the simulation clamps every joint to its limits
+    field_pitch: float = 0.003  # voxel size of the object's distance field
+    field_margin: float = 0.04  # the field's reach beyond the object's bounds
+    field_samples: int = 30000  # surface samples the distances are measured to
+    # annealing
+    step_translation: float = 0.004  # m per step at the start (RMSProp-scaled)
+    step_rotation: float = 0.03  # per step, on the rotation's two columns
+    step_joints: float = 0.05  # rad per step
+    final_step: float = 0.05  # share of the step left at the end
+    temperature: tuple = (1.0, 0.01)  # Metropolis temperature at the start and the end
+    noise: float = 0.3  # proposal noise, as a share of the step
+    rms_decay: float = 0.95
+    # rejection and budget
+    max_pad_distance: float = 0.005
+    max_field_depth: float = 0.004
+    max_self_penetration: float = 0.002
+    max_attempts: int = 4096  # poses optimized at most
+    give_up_after: int = 512  # poses before the reach of the goal is judged
+    reach_optimism: float = 2.0
+    min_fingers: int = 2  # fingers (not the palm) touching the object at the end
+    max_penetration_depth: float = 0.005  # kept grasps penetrate the object less than this
+    penetration_pitch: float = 0.005  # voxel size of the recorded penetration volume
+    sim: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in _COUNTS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise InputError(f"OptimizeConfig.{name} must be a non-negative integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        for name in ("batch_size", "contacts", "pad_links", "field_samples"):
+            if getattr(self, name) < 1:
+                raise InputError(f"OptimizeConfig.{name} must be at least 1, got {getattr(self, name)!r}")
+        for name in _NON_NEGATIVE + _POSITIVE:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InputError(f"OptimizeConfig.{name} must be a finite number, got {value!r}")
+            if value < 0 or (name in _POSITIVE and value == 0):
+                raise InputError(f"OptimizeConfig.{name} must be {'positive' if name in _POSITIVE else 'non-negative'}"
+                                 f", got {value!r}")
+        if not self.final_step <= 1 or not self.rms_decay < 1:
+            raise InputError("OptimizeConfig.final_step must be in (0, 1] and rms_decay in (0, 1)")
+        for name in ("standoff", "preshape", "temperature"):
+            try:
+                low, high = (float(v) for v in getattr(self, name))
+            except (TypeError, ValueError):
+                raise InputError(f"OptimizeConfig.{name} must be a pair of numbers") from None
+            object.__setattr__(self, name, (low, high))
+        if not self.standoff[0] <= self.standoff[1]:
+            raise InputError(f"OptimizeConfig.standoff must satisfy low <= high, got {self.standoff!r}")
+        if not 0 <= self.preshape[0] <= self.preshape[1] <= 1:
+            raise InputError(f"OptimizeConfig.preshape must satisfy 0 <= low <= high <= 1, got {self.preshape!r}")
+        if not self.temperature[0] >= self.temperature[1] > 0:
+            raise InputError(f"OptimizeConfig.temperature must be (start, end) with start >= end > 0, "
+                             f"got {self.temperature!r}")
+        object.__setattr__(self, "sim", dict(self.sim))
+        self.sim_config()  # unknown or bad SimConfig fields fail here, not in a worker
+
+    def sim_config(self):
+        """The SimConfig the grasps are judged with: the defaults, changed by `sim`."""
+        from nicag.sim import SimConfig
+
+        return SimConfig().replace(**_sim_fields(self.sim))
+
+    def replace(self, **changes) -> "OptimizeConfig":
+        """A copy with some fields changed (unknown names are refused)."""
+        return replace_checked(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready values (tuples become lists)."""
+        out = dataclasses.asdict(self)
+        for name in ("standoff", "preshape", "temperature"):
+            out[name] = list(getattr(self, name))
+        out["sim"] = _jsonable(self.sim)
+        return out
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "OptimizeConfig":
+        """The config written by `to_dict` (unknown keys are refused)."""
+        return cls().replace(**dict(values))
+
+
+@contextmanager
+def _one_thread():
+    """torch on one thread: the same sums in the same order whichever process runs them."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+class GraspOptimizer:
+    """Optimization grasp synthesis for one hand (the `optimize` synthesizer).
+
+    hand: a Hand, HandSpec or registered name. config: an OptimizeConfig, a dict of its
+    fields, or None for the defaults. `synthesize(obj, n_grasps, seed)` returns a
+    SynthesisResult; see the module docstring for the algorithm.
+    """
+
+    config_class = OptimizeConfig
+
+    def __init__(self, hand, config: OptimizeConfig | Mapping | None = None):
+        from nicag.data.hand_frames import hand_frames
+        from nicag.data.hand_spheres import hand_spheres
+        from nicag.hand import load_hand
+
+        self.hand = load_hand(hand)
+        if config is None:
+            config = OptimizeConfig()
+        elif isinstance(config, Mapping):
+            config = OptimizeConfig.from_dict(config)
+        if not isinstance(config, OptimizeConfig):
+            raise InputError(f"config must be an OptimizeConfig or a dict, got {type(config).__name__}")
+        self.config = config
+        self.frames = hand_frames(self.hand)
+        self.spheres = hand_spheres(self.hand, self.frames, config.pad_links)
+        others = np.flatnonzero(self.spheres.pad_finger != self.spheres.opposing)
+        if config.contacts - 1 > len(others):
+            raise InputError(f"OptimizeConfig.contacts is {config.contacts}, but hand {self.hand.spec.name!r} has "
+                             f"only {len(others)} pads outside its opposing finger")
+        own = np.flatnonzero((self.spheres.pad_finger == self.spheres.opposing) & self.spheres.pad_distal)
+        self._anchor, self._others = int(own[-1]), others
+        self._finger_pads = _pad_centre(self.hand, self.spheres, others)
+
+    def energy(self, obj, seed: int = 0, dtype=None):
+        """The GraspEnergy of `obj` under this config (float32 unless dtype is given)."""
+        import torch
+
+        from nicag.data.grasp_energy import GraspEnergy, Weights
+        from nicag.data.object_field import ObjectField
+        from nicag.objects import as_object
+
+        c = self.config
+        dtype = dtype or torch.float32
+        field_ = ObjectField(as_object(obj).mesh, pitch=c.field_pitch, margin=c.field_margin,
+                             samples=c.field_samples, seed=seed, dtype=dtype)
+        return GraspEnergy(self.hand, self.spheres, field_, Weights(c.w_dis, c.w_pen, c.w_spen, c.w_joints), dtype)
+
+    # ---- one batch -------------------------------------------------------------------------
+    def initial_poses(self, obj, batch: int, generator) -> tuple:
+        """(t, r6, free, contacts) of `batch` poses facing `obj` (see the module docstring)."""
+        import torch
+
+        from nicag.rotations import axis_angle_to_matrix, matrix_to_rot6d
+
+        c, spec, frames = self.config, self.hand.spec, self.frames
+        dtype = torch.float64
+
+        def uniform(*shape):
+            return torch.rand(shape, generator=generator, dtype=dtype)
+
+        d = torch.randn(batch, 3, generator=generator, dtype=dtype)
+        d = d / d.norm(dim=-1, keepdim=True)
+        approach = torch.tensor(frames.approach, dtype=dtype)
+        align = _rotation_between(approach.expand(batch, 3), d)
+        roll = axis_angle_to_matrix(d, uniform(batch) * 2 * math.pi)
+        rotation = roll @ align
+        vertices = torch.tensor(np.asarray(obj.mesh.vertices), dtype=dtype)
+        extents = torch.tensor(np.asarray(obj.extents), dtype=dtype)
+        aim = torch.randn(batch, 3, generator=generator, dtype=dtype) * c.aim_spread * extents
+        face = ((aim[:, None] - vertices[None]) * d[:, None]).sum(-1).amax(-1)  # object's extent toward the hand
+        standoff = c.standoff[0] + (c.standoff[1] - c.standoff[0]) * uniform(batch)
+        # the object's face `standoff` before the fingers' pads, the aim point on their line
+        t = aim - rotation @ torch.tensor(self._finger_pads, dtype=dtype) - (face + standoff)[:, None] * d
+        free = torch.tensor([spec.index(n) for n in spec.free_joints])
+        span = torch.tensor(np.where(np.isfinite(spec.upper - spec.lower), spec.upper - spec.lower, math.pi))[free]
+        lower, upper = torch.tensor(spec.lower)[free], torch.tensor(spec.upper)[free]
+        pregrasp, closed = torch.tensor(spec.pregrasp)[free], torch.tensor(spec.closed)[free]
+        blend = c.preshape[0] + (c.preshape[1] - c.preshape[0]) * uniform(batch, 1)
+        theta = pregrasp + blend * (closed - pregrasp) + (2 * uniform(batch, len(free)) - 1) * c.joint_noise * span
+        theta = torch.minimum(torch.maximum(theta, lower), upper)
+        picks = torch.argsort(uniform(batch, len(self._others)), dim=-1)[:, :c.contacts - 1]
+        others = torch.as_tensor(self._others)[picks]
+        contacts = torch.cat([torch.full((batch, 1), self._anchor, dtype=torch.long), others], dim=-1)
+        return t, matrix_to_rot6d(rotation), theta, contacts
+
+    def optimize(self, energy, obj, batch: int, generator) -> dict:
+        """One annealed batch: {t, r6, free, contacts, energy, terms} (float64 tensors)."""
+        import torch
+
+        from nicag.data.anneal import Schedule, anneal
+
+        c = self.config
+        t, r6, free, contacts = self.initial_poses(obj, batch, generator)
+        dtype = energy.dtype
+
+        def total(t_, r6_, free_):
+            return energy.total(energy.terms(t_, r6_, free_, contacts))
+
+        schedule = Schedule(c.steps, (c.step_translation, c.step_rotation, c.step_joints), c.final_step,
+                            c.temperature, c.noise, c.rms_decay)
+        params, value = anneal(total, [x.to(dtype) for x in (t, r6, free)], schedule, generator)
+        with torch.no_grad():
+            terms = energy.terms(*params, contacts)
+            pads = energy.field.distance(energy.pads(*params, contacts))
+            depth = torch.relu(-energy.field.distance(energy.hand_points(*params))).amax(-1)
+        return {"t": params[0].double(), "r6": params[1].double(), "free": params[2].double(), "contacts": contacts,
+                "energy": value.double(), "pad_distance": pads.abs().amax(-1).double(), "field_depth": depth.double(),
+                "spen": terms["spen"].double()}
+
+    # ---- the loop ----------------------------------------------------------------------------
+    def synthesize(self, obj, n_grasps: int, seed: int = 0, progress: bool = True,
+                   callback: Callable[[int, int], None] | None = None, required: int | None = None) -> SynthesisResult:
+        """Find up to `n_grasps` grasps of `obj` (a GraspObject or trimesh.Trimesh).
+
+        Stops early at the config's attempt budget, or once `required` grasps (default 1)
+        are out of reach within it. `callback(found, attempts)` is called after every pose
+        judged (progress reporting from worker processes).
+        """
+        if isinstance(n_grasps, bool) or not isinstance(n_grasps, (int, np.integer)) or n_grasps < 0:
+            raise InputError(f"n_grasps must be a non-negative integer, got {n_grasps!r}")
+        with _one_thread():
+            return self._synthesize(obj, int(n_grasps), int(seed), progress, callback, required)
+
+    def _synthesize(self, obj, n_grasps, seed, progress, callback, required) -> SynthesisResult:
+        import torch
+        from tqdm.auto import tqdm
+
+        from nicag.contact import ContactEvaluator
+        from nicag.grasp import Grasp
+        from nicag.objects import as_object
+        from nicag.rotations import matrix_to_quat, rot6d_to_matrix
+        from nicag.sim import GraspSimulator
+
+        obj = as_object(obj)
+        c, frames, spec = self.config, self.frames, self.hand.spec
+        start = time.perf_counter()
+        energy = self.energy(obj, seed=seed)
+        simulator = GraspSimulator(self.hand, obj, c.sim_config())
+        contact = ContactEvaluator(self.hand, obj, pitch=c.penetration_pitch)
+        lower, upper = spec.lower, spec.upper
+        rows: list[tuple] = []
+        rejections: dict[str, int] = {}
+        attempts = simulated = 0
+        required = 1 if required is None else max(1, min(int(required), n_grasps))
+
+        def reject(reason: str) -> None:
+            rejections[reason] = rejections.get(reason, 0) + 1
+
+        def out_of_reach() -> bool:
+            if attempts < c.give_up_after:
+                return False
+            rate = c.reach_optimism * len(rows) / attempts
+            return len(rows) + rate * (c.max_attempts - attempts) < required
+
+        bar = tqdm(total=n_grasps, desc=obj.name, unit="grasp", disable=not progress, dynamic_ncols=True, leave=False)
+        stopped, batch_index = "enough grasps", 0
+        try:
+            while len(rows) < n_grasps:
+                if attempts >= c.max_attempts:
+                    stopped = "attempt budget spent"
+                    break
+                if out_of_reach():
+                    stopped = "out of reach"
+                    break
+                generator = torch.Generator().manual_seed(int(seed) * 100003 + batch_index)
+                batch_index += 1
+                size = min(c.batch_size, c.max_attempts - attempts)
+                result = self.optimize(energy, obj, size, generator)
+                rotation = rot6d_to_matrix(result["r6"])
+                quats = matrix_to_quat(rotation).numpy()
+                free = result["free"].numpy()
+                thetas = np.zeros((size, spec.dof))
+                thetas[:, [spec.index(n) for n in spec.free_joints]] = free
+                thetas = spec.couple(np.clip(thetas, lower, upper))
+                ts = result["t"].numpy()
+                order = np.argsort(result["energy"].numpy(), kind="stable")  # the most promising first
+                for k in order:
+                    if len(rows) >= n_grasps:
+                        break
+                    attempts += 1
+                    if float(result["pad_distance"][k]) > c.max_pad_distance:
+                        reject("contacts off the surface")
+                    elif float(result["field_depth"][k]) > c.max_field_depth:
+                        reject("penetration (field)")
+                    elif float(result["spen"][k]) > c.max_self_penetration:
+                        reject("fingers overlap")
+                    else:
+                        position, quat, theta = ts[k], quats[k], thetas[k]
+                        grasp = Grasp(torch.tensor(position[None]), torch.tensor(quat[None]), torch.tensor(theta[None]))
+                        depth = float(contact.penetration_depth(grasp)[0])
+                        if depth >= c.max_penetration_depth:
+                            reject("penetration")
+                        else:
+                            simulated += 1
+                            outcome = simulator.evaluate_one(position, quat, theta)
+                            fingers = len(frames.fingers_of(outcome.touching_links))
+                            if not outcome.success:
+                                reject(outcome.reason or "failed")
+                            elif fingers < c.min_fingers:
+                                reject("held by too few fingers")
+                            else:
+                                volume = float(contact.penetration_volume(grasp)[0])
+                                rows.append((position, quat, theta, outcome, fingers, depth, volume, False))
+                                bar.update(1)
+                    if callback is not None:
+                        callback(len(rows), attempts)
+                # poses a stop left unjudged do not count as attempts
+        finally:
+            bar.close()
+        metrics = _metrics(rows)
+        del metrics["refined"]  # no pose here refines another
+        return SynthesisResult(
+            object_name=obj.name, grasps=_grasps(rows, spec.dof), metrics=metrics, attempts=attempts,
+            simulated=simulated, rejections=dict(sorted(rejections.items())), seconds=time.perf_counter() - start,
+            seed=int(seed), stopped=stopped,
+        )
+
+
+def _rotation_between(a, b):
+    """(B, 3, 3) smallest rotations taking unit vectors a to b (half a turn when opposite)."""
+    import torch
+
+    v = torch.cross(a, b, dim=-1)
+    cos = (a * b).sum(-1)
+    k = torch.zeros(a.shape[:-1] + (3, 3), dtype=a.dtype)
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    k = k - k.transpose(-1, -2)
+    out = torch.eye(3, dtype=a.dtype) + k + k @ k / (1 + cos).clamp_min(1e-9)[..., None, None]
+    opposite = cos < -1 + 1e-9
+    if opposite.any():
+        helper = torch.where(a[..., :1].abs() < 0.9, torch.tensor([1.0, 0, 0], dtype=a.dtype),
+                             torch.tensor([0, 1.0, 0], dtype=a.dtype))
+        axis = torch.cross(a, helper, dim=-1)
+        axis = axis / axis.norm(dim=-1, keepdim=True)
+        flip = 2 * axis[..., :, None] * axis[..., None, :] - torch.eye(3, dtype=a.dtype)
+        out = torch.where(opposite[..., None, None], flip, out)
+    return out
+
+
+def _pad_centre(hand, spheres, pads) -> np.ndarray:
+    """(3,) the mean position of the given pads with the hand open, in its base frame."""
+    import torch
+
+    kin = hand.kinematics(dtype=torch.float64)
+    with torch.no_grad():
+        poses = kin.link_poses_tensor(torch.tensor(hand.spec.pregrasp)).numpy()
+    chosen = poses[spheres.pad_link[pads]]
+    return (np.einsum("kij,kj->ki", chosen[:, :3, :3], spheres.pad_point[pads]) + chosen[:, :3, 3]).mean(0)
