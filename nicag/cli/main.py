@@ -26,25 +26,47 @@ def _version() -> str:
     return f"nicag {__version__}"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that it stops as it does on Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; usage errors exit 2 (argparse), every other error 1, Ctrl-C 130
+    and SIGTERM 143, each after committing what was finished."""
+    import signal
+    import threading
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.run(args) or 0)
     except NicagError as exc:
         print(f"nicag: error: {exc}", file=sys.stderr)
         return 1
-    except (FileNotFoundError, PermissionError, IsADirectoryError) as exc:
-        print(f"nicag: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("nicag: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # output piped into `head` and the like
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:  # a missing file, an unwritable folder, a full disk
+        print(f"nicag: error: {exc}", file=sys.stderr)
+        return 1
+    except Terminated:
+        print("nicag: terminated", file=sys.stderr)
+        return 143
+    except KeyboardInterrupt:
+        print("nicag: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

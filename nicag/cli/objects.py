@@ -86,7 +86,7 @@ def run_list(args) -> int:
             continue
         x, y, z = obj.extents * 100
         print(f"{name:<36}{x:>8.1f}{y:>8.1f}{z:>8.1f}{obj.mass * 1000:>10.1f}{len(obj.mesh.faces):>8}  "
-              f"{'yes' if obj.is_watertight else 'no'}")
+              f"{'yes' if obj.is_watertight else 'no'}{' (repaired: ' + '; '.join(obj.repairs) + ')' if obj.repairs else ''}")
     if refused:
         print(f"{refused} of {len(objects)} meshes refused (not watertight after repair)", file=sys.stderr)
     return 0
@@ -111,6 +111,8 @@ def run_show(args) -> int:
     print(f"  inertia         diag {inertia[0]:.1f} {inertia[1]:.1f} {inertia[2]:.1f} kg cm^2 about the centre of mass")
     print(f"  mesh            {len(mesh.vertices)} vertices, {len(mesh.faces)} faces, "
           f"watertight {'yes' if obj.is_watertight else 'no'}, convex {'yes' if mesh.is_convex else 'no'}")
+    if obj.repairs:
+        print(f"  repaired        {'; '.join(obj.repairs)}")
     parts = None
     if args.parts:
         parts = obj.convex_parts()

@@ -86,6 +86,8 @@ def load_grasps(path, dof: int, hand_name: str | None = None):
         raise InputError(f"grasp file {path}: arrays are not numeric ({exc})") from None
     if len(grasps.batch_shape) != 1:
         raise InputError(f"grasp file {path}: expected N grasps in rows, got batch shape {tuple(grasps.batch_shape)}")
+    if len(grasps) == 0:
+        raise InputError(f"grasp file {path} holds no grasps")
     return grasps
 
 

@@ -60,6 +60,8 @@ class GraspObject:
         self.source = str(source)
         self.params = dict(params or {})
         self.density = density
+        # how the mesh was repaired, one phrase each (see make_watertight); empty when sound
+        self.repairs = list(mesh.metadata.get("repairs", [])) if repair else []
         self._convex: dict[tuple, list[trimesh.Trimesh]] = {}
 
     @property

@@ -22,7 +22,8 @@ def make_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
 
     Steps: drop textures and normals, merge coincident vertices, remove degenerate and
     duplicate faces and unused vertices, fill holes of at most four edges, fix winding
-    and orientation. Raises ObjectError naming `name` and the problem if the vertices are
+    and orientation. What changed the surface is listed, one phrase per repair, in the
+    result's `metadata["repairs"]` (empty when the mesh was sound). Raises ObjectError naming `name` and the problem if the vertices are
     not finite, the mesh stays open, its winding is inconsistent, or it encloses no volume.
     """
     if not isinstance(mesh, trimesh.Trimesh):
@@ -32,17 +33,35 @@ def make_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     _check_arrays(vertices, faces, name)
     # geometry only: UV seams would otherwise keep coincident vertices apart
     repaired = trimesh.Trimesh(vertices=vertices.copy(), faces=faces.copy(), process=False)
-    repaired.merge_vertices(merge_tex=True, merge_norm=True)
-    repaired.update_faces(repaired.nondegenerate_faces())
-    repaired.update_faces(repaired.unique_faces())
+    repaired.merge_vertices(merge_tex=True, merge_norm=True)  # not a repair: files store vertices per face
+    repairs = []
+    for keep, what in ((repaired.nondegenerate_faces, "zero-area"), (repaired.unique_faces, "duplicate")):
+        before = len(repaired.faces)
+        repaired.update_faces(keep())
+        if len(repaired.faces) < before:
+            repairs.append(f"removed {_count(before - len(repaired.faces), what + ' face')}")
     repaired.remove_unreferenced_vertices()
     if len(repaired.faces) == 0:
         raise ObjectError(f"{name}: every face is degenerate (zero area)")
     if not repaired.is_watertight:
+        before = len(repaired.faces)
         trimesh.repair.fill_holes(repaired)  # trimesh closes only 3- and 4-edge holes
+        if len(repaired.faces) > before:
+            repairs.append(f"closed holes with {_count(len(repaired.faces) - before, 'new face')}")
+    wound = np.asarray(repaired.faces).copy()
     trimesh.repair.fix_winding(repaired)
     trimesh.repair.fix_inversion(repaired, multibody=True)
+    if len(wound) == len(repaired.faces):
+        turned = int((np.sort(wound, axis=1) == np.sort(repaired.faces, axis=1)).all(axis=1).sum()
+                     - (wound == repaired.faces).all(axis=1).sum())
+        if turned:
+            repairs.append(f"turned {_count(turned, 'face')} to face outward")
+    repaired.metadata["repairs"] = repairs
     return check_watertight(repaired, name)
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}{'' if n == 1 else 's'}"
 
 
 def check_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
