@@ -48,7 +48,7 @@ def test_usage_errors_exit_2_as_the_docs_say(capsys):
     with pytest.raises(SystemExit) as caught:
         main(["train", "--data"])
     assert caught.value.code == 2 and "usage: nicag train" in capsys.readouterr().err
-    text = " ".join(CLI_DOC.read_text().split())
+    text = " ".join(CLI_DOC.read_text().lower().split())
     assert "usage errors" in text and "exit with status 2" in text and "exits with status 1" in text
 
 
