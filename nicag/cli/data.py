@@ -16,6 +16,8 @@ def add_parser(sub) -> None:
     make.add_argument("--objects-path", metavar="DIR", help="folder of meshes (for --objects folder)")
     make.add_argument("--out", required=True, metavar="DIR", help="the dataset folder (made, or continued)")
     make.add_argument("--preset", default="quick", choices=("quick", "paper"), help="sizes (default: quick)")
+    make.add_argument("--synthesizer", metavar="NAME",
+                      help="a registered grasp synthesizer (optimize, sample_and_close; default: optimize)")
     make.add_argument("--objects-limit", type=int, metavar="N", help="experiences in the stream")
     make.add_argument("--grasps", type=int, metavar="N", help="grasps per object")
     make.add_argument("--min-grasps", type=int, metavar="N", help="objects with fewer grasps are skipped")
@@ -62,7 +64,7 @@ def run_make(args) -> int:
     dataset = make_dataset(
         args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
         grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,
-        object_params=params, use_ray=args.ray, progress=not args.quiet,
+        object_params=params, synthesizer=args.synthesizer, use_ray=args.ray, progress=not args.quiet,
         log=lambda message: print(message, file=sys.stderr),
     )
     summary = dataset.summary()

@@ -21,11 +21,14 @@ from typing import Any, Callable, Mapping, Sequence
 
 from nicag.data.errors import DatasetError
 from nicag.data.experience import DEFAULT_POINTS, SPLITS, GraspExperience, object_seed
+from nicag.data.optimize import OptimizeConfig
 from nicag.data.synthesis import SynthesisConfig, _jsonable
 from nicag.errors import InputError
 from nicag.objects.household import DEFAULT_COUNT as HOUSEHOLD_COUNT
 
-SYNTHESIZER = "sample_and_close"
+# the default synthesizer: under the six-direction success test, sample and close finds too
+# few grasps for the quick preset's budget (benchmarks/README.md, "Grasp synthesis")
+SYNTHESIZER = "optimize"
 
 
 @dataclass(frozen=True)
@@ -41,7 +44,17 @@ class DataPreset:
     set_size: int | None
     workers: int | None
     points: int = DEFAULT_POINTS
-    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)
+    synthesis: SynthesisConfig = field(default_factory=SynthesisConfig)  # for sample_and_close
+    optimize: OptimizeConfig = field(default_factory=OptimizeConfig)  # for optimize
+
+    def config_for(self, synthesizer: str, factory=None):
+        """The preset's config of a synthesizer by name (another plugin: its own defaults, or None)."""
+        if synthesizer == "sample_and_close":
+            return self.synthesis
+        if synthesizer == "optimize":
+            return self.optimize
+        config_class = getattr(factory, "config_class", None)
+        return config_class() if config_class is not None else None
 
 
 PRESETS = {
@@ -49,10 +62,12 @@ PRESETS = {
     # set_size is the household set's own default, so `nicag objects list household` shows
     # the very set the stream is drawn from
     "quick": DataPreset("quick", objects_limit=12, grasps=200, min_grasps=200, set_size=HOUSEHOLD_COUNT, workers=None,
-                        synthesis=SynthesisConfig(max_attempts=4000, give_up_after=500)),
+                        synthesis=SynthesisConfig(max_attempts=4000, give_up_after=500),
+                        optimize=OptimizeConfig(max_attempts=2048, give_up_after=256)),
     # the paper's scale: 278 objects, about a million grasps; every core, or a Ray cluster
     "paper": DataPreset("paper", objects_limit=278, grasps=3600, min_grasps=1000, set_size=400, workers=None,
-                        synthesis=SynthesisConfig(max_attempts=200000, give_up_after=5000)),
+                        synthesis=SynthesisConfig(max_attempts=200000, give_up_after=5000),
+                        optimize=OptimizeConfig(max_attempts=50000, give_up_after=2048)),
 }
 
 
@@ -72,7 +87,8 @@ class _Task:
     name: str
     hand: Any  # HandSpec: workers need no plugin registry
     source: Any  # (set name, params) or a GraspObject
-    config: SynthesisConfig
+    synthesizer: str  # a name in the nicag.synthesizers group
+    config: Any  # that synthesizer's config
     grasps: int
     required: int
     seed: int
@@ -89,10 +105,10 @@ def _object_of(task: _Task):
 
 
 def _run_task(task: _Task, queue=None) -> tuple[int, GraspExperience, dict]:
-    from nicag.data.synthesis import SampleAndClose
+    from nicag import plugins
 
     obj = _object_of(task)
-    synthesizer = SampleAndClose(task.hand, task.config)
+    synthesizer = plugins.load(plugins.SYNTHESIZERS, task.synthesizer)(task.hand, task.config)
     last = [0]
 
     def report(found: int, attempts: int) -> None:
@@ -128,7 +144,8 @@ def make_dataset(
     seed: int = 0,
     points: int | None = None,
     object_params: Mapping[str, Any] | None = None,
-    synthesis: SynthesisConfig | Mapping | None = None,
+    synthesis=None,
+    synthesizer: str | None = None,
     use_ray: bool = False,
     progress: bool = True,
     stop_after: int | None = None,
@@ -156,16 +173,17 @@ def make_dataset(
     minimum = min(per_object, p.min_grasps if min_grasps is None else int(min_grasps))
     n_points = _positive(p.points if points is None else points, "points")
     workers = _workers(p.workers if workers is None else workers)
-    config = p.synthesis if synthesis is None else (
-        synthesis if isinstance(synthesis, SynthesisConfig) else SynthesisConfig.from_dict(synthesis))
+    name = SYNTHESIZER if synthesizer is None else synthesizer
+    config = _synthesis_config(p, name, synthesis)
+    sim_config = config.sim_config() if hasattr(config, "sim_config") else _default_sim()
     names, sources, set_record = _objects(objects, object_params, p.set_size)
 
     recipe = _jsonable({"objects": set_record, "objects_limit": limit, "grasps": per_object,
                         "min_grasps": minimum, "points": n_points, "seed": int(seed),
-                        "synthesizer": SYNTHESIZER, "synthesis": config.to_dict(),
+                        "synthesizer": name, "synthesis": config.to_dict() if hasattr(config, "to_dict") else None,
                         # the success test the grasps passed: a folder made under another is not continued
-                        "success_test": config.sim_config().success_test()})
-    sim = _jsonable(dataclasses.asdict(config.sim_config()))
+                        "success_test": sim_config.success_test()})
+    sim = _jsonable(dataclasses.asdict(sim_config))
     out = Path(out)
     if (out / MANIFEST).is_file():
         manifest = read_manifest(out)
@@ -184,8 +202,8 @@ def make_dataset(
     pending = [k for k, name in enumerate(names) if name not in done]
     kept = len(manifest["experiences"])
     taken = {e["file"] for e in manifest["experiences"]}
-    tasks = [_Task(k, names[k], hand.spec, sources[k], config, per_object, max(1, minimum), object_seed(names[k], seed),
-                   n_points)
+    tasks = [_Task(k, names[k], hand.spec, sources[k], name, config, per_object, max(1, minimum),
+                   object_seed(names[k], seed), n_points)
              for k in pending]
     if kept and tasks:
         say(f"{out}: resuming after {len(done)} objects ({kept} kept)")
@@ -353,6 +371,28 @@ def _run_ray(tasks, workers, commit, on_grasps, finished, may_start, progress) -
 
 
 # ---- helpers ---------------------------------------------------------------------------------
+def _synthesis_config(preset: DataPreset, name: str, synthesis):
+    """The config `name` runs with: the preset's, the class defaults changed by a dict, or the one given."""
+    from nicag import plugins
+
+    if not isinstance(name, str):
+        raise InputError(f"synthesizer must be a name, got {name!r}")
+    factory = plugins.load(plugins.SYNTHESIZERS, name)  # an unknown name lists the available ones
+    base = preset.config_for(name, factory)
+    if synthesis is None or not isinstance(synthesis, Mapping):
+        return base if synthesis is None else synthesis
+    if base is None:
+        raise InputError(f"synthesizer {name!r} declares no config class; pass its config object")
+    return type(base).from_dict(dict(synthesis))
+
+
+def _default_sim():
+    """The success test of a synthesizer whose config names none."""
+    from nicag.sim import SimConfig
+
+    return SimConfig()
+
+
 def _positive(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise InputError(f"{name} must be a positive integer, got {value!r}")

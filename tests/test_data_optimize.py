@@ -1,0 +1,108 @@
+"""Optimization synthesis: the energy is finite and differentiable, annealing lowers it, a
+seed gives the same grasps, the grasps found on a small cylinder hold under the default
+success test, bad config values are refused by name, and `data make` picks it by name."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import trimesh
+
+from nicag import plugins
+from nicag.data.anneal import Schedule, anneal
+from nicag.data.make import make_dataset
+from nicag.data.optimize import GraspOptimizer, OptimizeConfig
+from nicag.errors import InputError, UnknownPluginError
+from nicag.objects import as_object
+from nicag.sim import GraspSimulator, SimConfig
+
+FAST = {"batch_size": 16, "steps": 150}
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    mesh = trimesh.creation.cylinder(radius=0.025, height=0.1, sections=32)
+    return as_object(mesh, name="test/cylinder")
+
+
+@pytest.fixture(scope="module")
+def optimizer(dlr):
+    return GraspOptimizer(dlr, FAST)
+
+
+@pytest.fixture(scope="module")
+def found(optimizer, cylinder):
+    return optimizer.synthesize(cylinder, 3, seed=5, progress=False)
+
+
+def test_energy_is_finite_and_its_gradient_matches_finite_differences(optimizer, cylinder):
+    energy = optimizer.energy(cylinder, dtype=torch.float64)
+    t, r6, free, contacts = optimizer.initial_poses(cylinder, 4, torch.Generator().manual_seed(0))
+    terms = energy.terms(t, r6, free, contacts)
+    assert all(bool(torch.isfinite(v).all()) and v.shape == (4,) for v in terms.values())
+    t = t.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(energy.terms(t, r6, free, contacts)["dis"].sum(), t)
+    h = 1e-6
+    for axis in range(3):
+        step = torch.zeros_like(t)
+        step[:, axis] = h
+        plus = energy.terms(t.detach() + step, r6, free, contacts)["dis"]
+        minus = energy.terms(t.detach() - step, r6, free, contacts)["dis"]
+        assert torch.allclose((plus - minus) / (2 * h), grad[:, axis], atol=1e-4)
+
+
+def test_annealing_lowers_the_energy(optimizer, cylinder):
+    energy = optimizer.energy(cylinder)
+    generator = torch.Generator().manual_seed(1)
+    t, r6, free, contacts = (x.float() if x.is_floating_point() else x
+                             for x in optimizer.initial_poses(cylinder, 16, generator))
+
+    def total(*params):
+        return energy.total(energy.terms(*params, contacts))
+
+    before = total(t, r6, free)
+    schedule = Schedule(100, (0.004, 0.03, 0.05), 0.05, (1.0, 0.01), 0.3)
+    _, after = anneal(total, [t, r6, free], schedule, generator)
+    assert after.mean() < 0.5 * before.mean()
+
+
+def test_a_seed_gives_the_same_grasps(optimizer, cylinder, found):
+    again = optimizer.synthesize(cylinder, 3, seed=5, progress=False)
+    assert len(found) == 3 and torch.equal(found.grasps.as_array(), again.grasps.as_array())
+    assert found.attempts == again.attempts and sum(found.rejections.values()) == found.attempts - 3
+
+
+def test_found_grasps_hold_under_the_default_success_test(dlr, cylinder, found):
+    results = GraspSimulator(dlr, cylinder, SimConfig()).evaluate(found.grasps)
+    assert all(r.success for r in results), [r.reason for r in results]
+    assert (found.metrics["touching_fingers"] >= 2).all()
+    assert (found.metrics["penetration_depth"] < OptimizeConfig().max_penetration_depth).all()
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"batch_size": 0}, "batch_size"), ({"steps": 1.5}, "steps"), ({"w_pen": -1.0}, "w_pen"),
+    ({"field_pitch": 0.0}, "field_pitch"), ({"standoff": (0.02, 0.0)}, "standoff"),
+    ({"temperature": (0.1, 1.0)}, "temperature"), ({"preshape": (0.0, 2.0)}, "preshape"),
+    ({"sim": {"no_such_field": 1}}, "SimConfig"),
+])
+def test_bad_config_values_are_refused_by_name(changes, field):
+    with pytest.raises(InputError, match=field):
+        OptimizeConfig(**changes)
+
+
+def test_config_round_trips_and_too_many_contacts_are_refused(dlr):
+    config = OptimizeConfig(standoff=[0.0, 0.01], sim={"friction": 1.2})
+    assert OptimizeConfig.from_dict(config.to_dict()) == config
+    with pytest.raises(InputError, match="contacts"):
+        GraspOptimizer(dlr, {"contacts": 50})
+
+
+def test_data_make_picks_the_synthesizer_by_name(dlr, cylinder, tmp_path):
+    assert {"optimize", "sample_and_close"} <= set(plugins.names(plugins.SYNTHESIZERS))
+    with pytest.raises(UnknownPluginError, match="available: .*optimize"):
+        make_dataset(tmp_path / "bad", dlr, [cylinder], synthesizer="no_such_synthesizer", progress=False)
+    dataset = make_dataset(tmp_path / "d", dlr, [cylinder], objects_limit=1, grasps=2, min_grasps=1, workers=1,
+                           progress=False, synthesizer="optimize", synthesis=FAST)
+    recipe = dataset.manifest["recipe"]
+    assert recipe["synthesizer"] == "optimize" and recipe["synthesis"]["batch_size"] == 16
+    assert dataset.summary()["grasps"] == 2
