@@ -112,7 +112,9 @@ def test_non_convex_hand_part(ring):
     assert penetration_volume(ring, target, pitch=0.0025) == pytest.approx(lattice_ring, rel=0.05)
     # a vertex's depth in a box is its distance to the nearest face
     depth = (np.array([0.06, 0.06, 0.04]) - np.abs(ring.vertices)).min(axis=1).max()
-    assert penetration_depth(ring, target) == pytest.approx(depth, rel=1e-9)
+    assert penetration_depth(np.asarray(ring.vertices), target) == pytest.approx(depth, rel=1e-9)
+    # the whole surface: the inner wall at the box's mid-plane is 4 cm from the lids
+    assert penetration_depth(ring, target) == pytest.approx(0.04, abs=0.002)
 
 
 def test_trimesh_voxels_are_the_filled_grid():
@@ -204,7 +206,7 @@ def test_hand_inside_big_box(hand):
     kin = hand.kinematics(dtype=torch.float64)
     points = kin.surface_points(grasps).numpy() - OFF
     expected = (half - np.abs(points)).min(axis=2).max(axis=1)  # distance to the nearest face
-    assert np.allclose(depth, expected, rtol=0, atol=1e-12)
+    assert (np.abs(depth - expected) < 0.006).all()  # a different sample of the same surface
     assert (depth > 0.25).all()
     assert (evaluator.penetration_volume(grasps) > 0).all()
     contacts = evaluator.contacts(grasps)
@@ -223,7 +225,8 @@ def test_batch_equals_one_by_one(dlr, evaluator, cylinder):
         assert evaluator.penetration_depth(one) == depth[k]
         assert evaluator.penetration_volume(one) == volume[k]
         assert np.array_equal(evaluator.distance(one), distance[k])
-        assert penetration_depth(kin.surface_points(one).numpy(), cylinder) == depth[k]
+        # the same definition on samples of the posed meshes: equal to the sample spacing
+        assert penetration_depth(dlr.link_meshes(one), cylinder) == pytest.approx(depth[k], abs=0.005)
         assert penetration_volume(dlr.mesh(one), cylinder) == pytest.approx(volume[k], abs=1e-15)
         assert penetration_volume(dlr.link_meshes(one), cylinder) == pytest.approx(volume[k], abs=1e-15)
     link_depth = evaluator.link_penetration_depth(grasps)
@@ -236,19 +239,21 @@ def test_hand_against_trimesh_reference(dlr, evaluator, cylinder):
     grasps = random_grasps(dlr, 3, centre=(0.0, -0.03, -0.05), spread=0.03, seed=4)
     depth = evaluator.penetration_depth(grasps)
     volume = evaluator.penetration_volume(grasps)
+    hand_depth = np.zeros(len(grasps))
     centres = cylinder.voxelized(0.005).fill().points
     centres = centres[cylinder.contains(centres)]
     kin = dlr.kinematics(dtype=torch.float64)
     for k in range(len(grasps)):
         points = kin.surface_points(grasps[k]).numpy()
         inside = points[cylinder.contains(points)]
-        ref_depth = trimesh.proximity.closest_point(cylinder, inside)[1].max() if len(inside) else 0.0
-        assert depth[k] == pytest.approx(ref_depth, abs=1e-4)
+        hand_depth[k] = trimesh.proximity.closest_point(cylinder, inside)[1].max() if len(inside) else 0.0
         parts = dlr.mesh(grasps[k]).split(only_watertight=False)
         hit = np.zeros(len(centres), dtype=bool)
         for part in parts:
             hit |= part.contains(centres)
         assert volume[k] == pytest.approx(hit.sum() * 0.005**3, rel=0.05, abs=1e-12)
+    # the overlap is at least as deep as the hand's sampled surface reaches, to the spacing
+    assert (depth >= hand_depth - 0.005).all()
 
 
 def test_contacts_distance_and_tolerance(dlr):
@@ -326,3 +331,60 @@ def test_nan_and_bad_arguments_are_refused(dlr, evaluator, cylinder):
         evaluator.contacts(torch.zeros(dlr.spec.dof))
     with pytest.raises(InputError, match="tolerance"):
         evaluator.contacts(grasps[:1], tolerance=-1.0)
+
+
+# ---- the deepest overlap of two solids -----------------------------------------------------
+def test_palm_box_deep_in_cube_is_found():
+    cube = box((0.06, 0.06, 0.06), OFF)
+    # the palm's front face 30 mm below the cube's top face; the palm is wider than the cube
+    palm = box((0.112, 0.103, 0.055), OFF + [0, 0, 0.0275])
+    assert not cube.contains(palm.vertices).any()
+    assert penetration_depth(np.asarray(palm.vertices), cube) == 0.0  # the vertex meaning
+    assert penetration_depth(palm, cube) == pytest.approx(0.030, abs=0.002)
+    assert penetration_depth([palm], cube) == penetration_depth({"palm": palm}, cube)
+
+
+def test_dlr_palm_deep_in_cube(dlr):
+    grasp = nicag.Grasp.identity(torch.tensor(dlr.spec.pregrasp))
+    pose = dlr.kinematics(dtype=torch.float64).link_poses(grasp.theta)["palm"].numpy()
+    palm_box = dlr.urdf_info.geometry["palm"][0]
+    frame = pose @ palm_box.origin
+    normal = frame[:3, 0]  # the box's -x face is the palm face (as in the slab test above)
+    face = frame[:3, 3] - normal * palm_box.size[0] / 2
+    cube = box((0.06, 0.06, 0.06))
+    cube = box((0.06, 0.06, 0.06), face - normal * 0.03 + normal * 0.03)  # cube centred on the face
+    evaluator = ContactEvaluator(dlr, cube, pitch=0.005)
+    depth = float(evaluator.penetration_depth(grasp))
+    assert depth == pytest.approx(penetration_depth(dlr.link_meshes(grasp), cube), abs=0.005)
+    assert depth > 0.025
+
+
+def test_pierced_plate_has_its_volume():
+    plate = box((0.1, 0.1, 0.004), OFF)
+    finger = box((0.016, 0.016, 0.06), OFF + [0.0003, 0.0007, 0])
+    # the finger's surface is 2 mm deep in the plate; the plate's surface 8 mm in the finger
+    sides = trimesh.sample.sample_surface_even(finger, 20000, seed=0)[0]
+    assert penetration_depth(sides, plate) == pytest.approx(0.002, abs=2e-4)
+    assert penetration_depth(finger, plate) == pytest.approx(0.008, abs=0.001)
+    volume = penetration_volume(finger, plate, pitch=0.002)
+    assert volume == pytest.approx(0.016 * 0.016 * 0.004, rel=0.15)
+
+
+def test_overlap_of_fingers_through_plate(dlr):
+    grasp = nicag.Grasp.identity(torch.zeros(dlr.spec.dof, dtype=torch.float64))
+    points = dlr.kinematics(dtype=torch.float64).link_poses(grasp.theta)
+    tip = points["middle_middle"].numpy()[:3, 3]
+    plate = box((0.3, 0.3, 0.004), tip + OFF * 0.1)
+    evaluator = ContactEvaluator(dlr, plate, pitch=0.005)
+    depth, volume = evaluator.overlap(grasp)
+    assert depth == evaluator.penetration_depth(grasp) and depth > 0.0015
+    assert volume > 1e-7  # cm^3 scale: the fingers' cross-sections times 4 mm
+    far = nicag.Grasp(torch.tensor([1.0, 0, 0], dtype=torch.float64), grasp.q, grasp.theta)
+    assert evaluator.overlap(far) == (0.0, 0.0)
+
+
+def test_clear_parts_give_zero():
+    cube = box((0.06, 0.06, 0.06), OFF)
+    parts = [box((0.02, 0.02, 0.02), OFF + [0.05, 0, 0]), box((0.02, 0.02, 0.02), OFF + [0, 0.06, 0])]
+    assert penetration_depth(parts, cube) == 0.0
+    assert penetration_volume(parts, cube, pitch=0.002) == 0.0

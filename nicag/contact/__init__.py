@@ -1,7 +1,8 @@
 """Penetration and contact between a posed hand and an object.
 
-penetration_depth: among the hand's surface points inside the object, the largest
-distance to the object's surface (0 if none is inside). penetration_volume: the object
+penetration_depth: the deepest overlap of hand and object, the larger of the deepest
+hand-surface point inside the object and the deepest object-surface point inside a part
+of the hand (0 if they do not overlap; for an (N, 3) array of points, the first term only). penetration_volume: the object
 voxelized at `pitch`; the voxels whose centres are inside the hand, times pitch^3. Both
 need a closed (watertight) object mesh; an open one is refused with InputError.
 
@@ -13,8 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from nicag.contact.evaluator import DEFAULT_CONTACT_TOLERANCE, ContactEvaluator, Contacts
-from nicag.contact._solids import count_inside_union, hand_solids
+from nicag.contact.evaluator import (
+    COARSE_SPACING, DEFAULT_CONTACT_TOLERANCE, FINE_SPACING, ContactEvaluator, Contacts, overlap_depth)
+from nicag.contact._solids import PartSurfaces, count_inside_union, hand_solids, solid
 from nicag.contact.surface import ClosedSurface, _check_pitch, closed_mesh, surface_of
 from nicag.errors import InputError
 
@@ -49,16 +51,39 @@ def _hand_points(hand) -> np.ndarray:
 
 
 def penetration_depth(hand_mesh, object_mesh) -> float:
-    """Metres: the largest distance to the object's surface among the hand's vertices that
-    lie inside the object; 0 if none does.
+    """Metres: the deepest overlap of the hand and the object, 0 if they do not overlap.
 
-    hand_mesh: a trimesh.Trimesh (its vertices are used) or an (N, 3) array of surface
-    points, e.g. one grasp of `HandKinematics.surface_points`. object_mesh: a closed
-    Trimesh or an object with a `.mesh`. Exact: closest points on the object's triangles.
+    hand_mesh: a trimesh.Trimesh made of closed parts (`Hand.mesh(grasp)`), or a list or
+    dict of them (`Hand.link_meshes(grasp)`): the depth is the larger of the deepest point
+    of the hand's surface inside the object (distance to the object's surface) and the
+    deepest point of the object's surface inside a part (distance to that part's surface),
+    both over fixed surface samples (see docs/contact.md for their spacing). Or an (N, 3)
+    array of points: then only the first term, over exactly those points (exact: closest
+    points on the object's triangles). object_mesh: a closed Trimesh or an object with a
+    `.mesh`.
     """
-    points = _hand_points(hand_mesh)
+    import trimesh
+    from collections.abc import Mapping
+
     surface = surface_of(object_mesh, "object mesh")
-    return float(surface.max_depth(points)[0]) if len(points) else 0.0
+    is_parts = isinstance(hand_mesh, (trimesh.Trimesh, Mapping)) or (
+        isinstance(hand_mesh, (list, tuple)) and hand_mesh and all(isinstance(m, trimesh.Trimesh) for m in hand_mesh))
+    if not is_parts:
+        points = _hand_points(hand_mesh)
+        return float(surface.max_depth(points)[0]) if len(points) else 0.0
+    hand_solids(hand_mesh)  # refuses open parts, NaN and other types by name
+    named = list(hand_mesh.values()) if isinstance(hand_mesh, Mapping) else (
+        [hand_mesh] if isinstance(hand_mesh, trimesh.Trimesh) else list(hand_mesh))
+    meshes, links = [], []
+    for k, mesh in enumerate(named):  # the components of one mesh may overlap each other
+        components = mesh.split(only_watertight=False)
+        meshes += components
+        links += [k] * len(components)
+    link = np.asarray(links, dtype=np.intp)
+    solids = [solid(m, f"hand mesh part {k}") for k, m in enumerate(meshes)]
+    shapes = PartSurfaces(meshes, link, COARSE_SPACING, FINE_SPACING)
+    poses = np.broadcast_to(np.eye(4), (1, len(named), 4, 4))
+    return float(overlap_depth(surface, shapes, solids, link, poses, len(named), False)[0])
 
 
 def penetration_volume(hand_mesh, object_mesh, pitch: float = 0.005, voxels: str = "inside") -> float:

@@ -6,11 +6,68 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nicag.contact._solids import count_inside_union, solid
+from nicag.contact._solids import Cells, PartSurfaces, _ranges, count_inside_union, depth_in_solids, solid, surface_samples
 from nicag.contact.surface import _check_pitch, surface_of
 from nicag.errors import InputError
 
 DEFAULT_CONTACT_TOLERANCE = 0.002  # metres
+# Hand-surface samples: coarse ones bound the depth of their cell, fine ones (every surface
+# point within about 1 mm of one) are measured where a cell could hold the deepest point.
+COARSE_SPACING = 0.006
+FINE_SPACING = 0.0012
+OBJECT_SAMPLES = 40_000  # fine object-surface samples tested inside the hand's parts, about
+CHUNK_POINTS = 1_000_000  # posed coarse samples handled at once
+
+
+def object_cells(surface) -> Cells:
+    """The object's vertices and a lattice on its triangles (about OBJECT_SAMPLES points) as
+    Cells, kept on the ClosedSurface so that every entry point uses the same samples;
+    `.covering` is their covering radius and `.tree` a cKDTree of the coarse points."""
+    cached = getattr(surface, "_depth_cells", None)
+    if cached is None:
+        from scipy.spatial import cKDTree
+
+        spacing = 1.5 * float(np.sqrt(surface.mesh.area / OBJECT_SAMPLES))  # the lattice steps spacing / 1.5
+        points, covering = surface_samples(surface.mesh, spacing)
+        cached = Cells(points, max(4 * spacing, 1e-3 * float(np.ptp(surface.bounds, axis=0).max())))
+        cached.covering, cached.tree = covering, cKDTree(cached.coarse)
+        surface._depth_cells = cached
+    return cached
+
+
+def overlap_depth(surface, parts: PartSurfaces, solids: list, solid_link: np.ndarray, poses: np.ndarray,
+                  n_links: int, per_link: bool) -> np.ndarray:
+    """(B,) or (B, L) metres: the deepest overlap of the posed hand and the object.
+
+    The larger of two depths: the hand's surface inside the object (distance to the
+    object's surface; `parts` samples the hand's surface) and the object's surface inside
+    a part of the hand (distance to that part's surface; the object's fixed samples).
+    poses (B, L, 4, 4): link poses; solids are meshed in their link's frame.
+    """
+    batch = len(poses)
+    cells = object_cells(surface)
+    posed = poses[:, solid_link]
+    inside_hand = depth_in_solids(cells, cells.tree, solids, posed[..., :3, :3], posed[..., :3, 3])
+    per_solid_link = np.zeros((n_links, batch))
+    np.maximum.at(per_solid_link, solid_link, inside_hand.T)
+    floor = per_solid_link.T if per_link else per_solid_link.max(axis=0)
+    step = max(1, CHUNK_POINTS // len(parts.coarse))
+    out = []
+    for start in range(0, batch, step):
+        chunk = poses[start:start + step]
+        out.append(_hand_in_object(surface, parts, chunk, n_links, per_link, floor[start:start + step]))
+    return np.concatenate(out)
+
+
+def _hand_in_object(surface, parts, poses, n_links, per_link, floor) -> np.ndarray:
+    batch, n_coarse = len(poses), len(parts.coarse)
+    shape = (batch, n_links) if per_link else (batch,)
+    pose_of = np.repeat(np.arange(batch), n_coarse)
+    point = np.tile(np.arange(n_coarse), batch)
+    groups = pose_of * n_links + parts.coarse_link[point] if per_link else pose_of
+    floor = floor.ravel()
+    depth = surface.max_depth(parts.posed(poses).reshape(-1, 3), groups, len(floor), floor=floor)
+    return depth.reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -79,9 +136,11 @@ class ContactEvaluator:
     object with a `.mesh`. pitch: voxel size (m) of penetration_volume. voxels: "inside"
     (lattice points inside the object) or "trimesh" (`mesh.voxelized(pitch).fill()`).
 
-    The depth uses the hand's fixed surface points (`HandKinematics.surface_points`); the
-    volume uses the link meshes of `Hand.link_meshes`, each part tested on its own, so a
-    voxel inside two overlapping parts counts once.
+    The depth is the deepest overlap of the two solids (see `overlap_depth`): the hand's
+    surface is sampled per collision part, in its link's frame, and the object's surface by
+    its vertices and a fixed lattice, once here. The volume uses the link meshes of
+    `Hand.link_meshes`, each part tested on its own, so a voxel inside two overlapping parts
+    counts once.
     """
 
     def __init__(self, hand, object_mesh, pitch: float = 0.005, voxels: str = "inside"):
@@ -94,20 +153,24 @@ class ContactEvaluator:
         self.hand = nicag.load_hand(hand)
         self.surface = surface_of(object_mesh, "object mesh")
         self.pitch = _check_pitch(pitch)
+        self.voxels = voxels
         self.voxel_centres = self.surface.voxel_centres(self.pitch, voxels)
         self._voxel_tree = cKDTree(self.voxel_centres) if len(self.voxel_centres) else None
+        self._fine_voxels: dict = {}
         self._kin = self.hand.kinematics(dtype=torch.float64)
         self.links = tuple(self.hand.spec.geometry_links)
         self._link_frame = [self._kin.link_names.index(link) for link in self.links]
-        position = {link: k for k, link in enumerate(self.links)}
-        self._point_link = np.array([position[link] for link in self._kin.surface_links], dtype=np.intp)
-        self._solids, self._solid_link, self._shapes = [], [], []
+        self._solids, self._solid_link, self._shapes, part_meshes = [], [], [], []
         for k, link in enumerate(self.links):
             for geometry in self.hand.urdf_info.geometry[link]:
-                self._solids.append(solid(geometry_mesh(geometry), f"{link} {geometry.kind}"))
+                mesh = geometry_mesh(geometry)
+                part_meshes.append(mesh)
+                self._solids.append(solid(mesh, f"{link} {geometry.kind}"))
                 self._solid_link.append(k)
                 self._shapes.append((k, *_fcl_shape(geometry)))
         self._solid_link = np.array(self._solid_link, dtype=np.intp)
+        self._parts = PartSurfaces(part_meshes, self._solid_link, COARSE_SPACING, FINE_SPACING)
+        self._object_cells = object_cells(self.surface)
         self._object_bvh = _fcl_bvh(self.surface.mesh)
 
     def __repr__(self) -> str:
@@ -139,31 +202,26 @@ class ContactEvaluator:
             poses = self._kin.link_poses_tensor(grasps.theta, wrist=grasps)
         return poses[:, self._link_frame].numpy()
 
-    def _surface_points(self, grasps) -> np.ndarray:
-        import torch
-
-        with torch.no_grad():
-            return self._kin.surface_points(grasps).numpy()
-
     # ---- metrics -------------------------------------------------------------------------
+    def _depths(self, flat, per_link: bool) -> np.ndarray:
+        poses = self._link_poses(flat)
+        return overlap_depth(self.surface, self._parts, self._solids, self._solid_link, poses, len(self.links),
+                             per_link)
+
     def penetration_depth(self, grasps) -> np.ndarray:
-        """(...,) metres: per grasp, the deepest of the hand's surface points inside the object."""
+        """(...,) metres: per grasp, the deepest overlap of hand and object: the deepest
+        point of the hand's surface inside the object, or of the object's surface inside a
+        part of the hand, whichever is deeper; 0 when they do not overlap."""
         flat, batch = self._grasps(grasps)
-        points = self._surface_points(flat)
-        groups = np.repeat(np.arange(len(points)), points.shape[1])
-        return self.surface.max_depth(points.reshape(-1, 3), groups, len(points)).reshape(batch)
+        return self._depths(flat, per_link=False).reshape(batch)
 
     def link_penetration_depth(self, grasps) -> np.ndarray:
-        """(..., L) metres: per grasp and link (order `links`), its deepest surface point."""
+        """(..., L) metres: the same per link (order `links`); the grasp's depth is their maximum."""
         flat, batch = self._grasps(grasps)
         return self._link_depths(flat).reshape(batch + (len(self.links),))
 
     def _link_depths(self, flat) -> np.ndarray:
-        points = self._surface_points(flat)
-        n_links = len(self.links)
-        groups = (np.arange(len(points))[:, None] * n_links + self._point_link[None]).ravel()
-        depth = self.surface.max_depth(points.reshape(-1, 3), groups, len(points) * n_links)
-        return depth.reshape(len(points), n_links)
+        return self._depths(flat, per_link=True)
 
     def penetration_volume(self, grasps) -> np.ndarray:
         """(...,) cubic metres: object voxel centres inside any part of the hand, times pitch^3."""
@@ -174,6 +232,28 @@ class ContactEvaluator:
         rotations, translations = poses[..., :3, :3], poses[..., :3, 3]
         counts = count_inside_union(self.voxel_centres, self._voxel_tree, self._solids, rotations, translations)
         return (counts * self.pitch**3).reshape(batch)
+
+    def overlap(self, grasps, pitch: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+        """(depth (...,) m, volume (...,) m^3): the penetration depth, and the volume of the
+        hand-object intersection measured on the object's voxel centres at `pitch` (fine
+        enough that a 4 mm plate pierced by fingers keeps its volume; the lattice is built on
+        the first call for each pitch)."""
+        flat, batch = self._grasps(grasps)
+        pitch = _check_pitch(pitch)
+        if pitch not in self._fine_voxels:
+            from scipy.spatial import cKDTree
+
+            centres = self.surface.voxel_centres(pitch, "inside")
+            self._fine_voxels[pitch] = (centres, cKDTree(centres) if len(centres) else None)
+        centres, tree = self._fine_voxels[pitch]
+        poses = self._link_poses(flat)
+        depth = overlap_depth(self.surface, self._parts, self._solids, self._solid_link, poses, len(self.links),
+                              False)
+        if tree is None:
+            return depth.reshape(batch), np.zeros(batch)
+        posed = poses[:, self._solid_link]
+        counts = count_inside_union(centres, tree, self._solids, posed[..., :3, :3], posed[..., :3, 3])
+        return depth.reshape(batch), (counts * pitch**3).reshape(batch)
 
     # ---- FCL distances and contacts ----------------------------------------------------
     def _signed_distances(self, flat) -> tuple[np.ndarray, np.ndarray]:

@@ -149,7 +149,12 @@ class ClosedSurface:
         n = len(points)
         side = np.ones(n, dtype=np.int8)
         lower, upper, loose = np.zeros(n), np.full(n, np.inf), np.zeros(n, dtype=bool)
-        near = np.flatnonzero(((points >= self._grid_lo) & (points <= self._grid_hi)).all(axis=1))
+        inbox = ((points >= self._grid_lo) & (points <= self._grid_hi)).all(axis=1)
+        near = np.flatnonzero(inbox)
+        away = np.flatnonzero(~inbox)
+        if away.size:  # no nearer to the surface than to the mesh's bounding box
+            gap = np.maximum(np.maximum(self.bounds[0] - points[away], points[away] - self.bounds[1]), 0)
+            lower[away] = np.linalg.norm(gap, axis=1)
         if near.size == 0:
             return side, lower, upper, loose
         p = points[near]
@@ -243,21 +248,41 @@ class ClosedSurface:
             side[near] = np.where(self._exact(points[near], upper[near]) < -self.tolerance, -1, 1)
         return side < 0
 
-    def max_depth(self, points, groups=None, n_groups: int | None = None) -> np.ndarray:
+    def max_depth(self, points, groups=None, n_groups: int | None = None, bounds: bool = False, floor=None,
+                  limit=None):
         """Per group, the largest distance to the surface among its points inside the mesh
         (0 for a group with none deeper than `tolerance`). `groups` (N,) ints in
-        [0, n_groups); default one group.
+        [0, n_groups); default one group. bounds=True also returns (N,) an upper bound on
+        each point's depth (minus its signed distance), <= 0 for points known to be outside.
+        floor: (n_groups,) depths already known to be reached; points that cannot exceed
+        their group's floor are not measured (the result is then the larger of the two).
+        limit: (N,) known upper bounds on the points' depths, which spare loose bounds the
+        tightening search.
         """
         points = self._points(points)
         groups = np.zeros(len(points), dtype=np.intp) if groups is None else np.asarray(groups, dtype=np.intp)
         n_groups = (int(groups.max()) + 1 if len(groups) else 1) if n_groups is None else n_groups
-        depth = np.zeros(n_groups)
+        depth = np.zeros(n_groups) if floor is None else np.maximum(np.asarray(floor, dtype=np.float64), 0.0)
         side, lower, upper, loose = self._classify(points)
+        if limit is not None:
+            limit = np.asarray(limit, dtype=np.float64)
+            better = (side < 0) & (limit < upper)
+            upper[better] = limit[better]
+            loose &= ~better
+            side[limit <= self.tolerance] = 1  # known outside, or too shallow to count
+        if bounds:  # the coarse bounds of deep points are worth tightening once
+            tighten = np.flatnonzero((side < 0) & loose)
+            if tighten.size:
+                upper[tighten] = self._nearest_sample(points[tighten], upper[tighten] + self.covering_radius)
+                loose[tighten] = False
         near = np.flatnonzero(side == 0)
+        bound = np.where(side > 0, -lower, upper) if bounds else None
         if near.size:
             near_depth = -self._exact(points[near], upper[near])
             inside = near_depth > self.tolerance
             np.maximum.at(depth, groups[near[inside]], near_depth[inside])
+            if bounds:
+                bound[near] = near_depth
         # Only the inside points that could beat their group's best lower bound need their
         # exact distance; loose bounds are tightened first.
         deep = np.flatnonzero(side < 0)
@@ -279,7 +304,7 @@ class ClosedSurface:
             np.maximum.at(depth, groups[now], np.abs(self._exact(points[now], upper[now])))
             deep = deep[upper[deep] > np.maximum(floor, depth)[groups[deep]]]
             take *= 2
-        return depth
+        return (depth, bound) if bounds else depth
 
     def voxel_centres(self, pitch: float, method: str = "inside") -> np.ndarray:
         """(M, 3) centres of the object's voxels at `pitch`, on the lattice of multiples of pitch.
