@@ -1,11 +1,12 @@
 """Grasp synthesis speed: kept grasps per CPU second and acceptance on household and
 adversarial objects, scaling from 1 to 2 processes, and the quick preset end to end.
 
-    python benchmarks/synthesis.py [--hand dlr_hit2] [--objects 6] [--grasps 100]
+    python benchmarks/synthesis.py [--hand dlr_hit2] [--synthesizer sample_and_close|optimize]
+                                   [--test default|paper] [--budget N] [--objects 6] [--grasps 100]
                                    [--skip-scaling] [--skip-quick] [--out results.json]
 
-Rates: each object alone in this process (`SampleAndClose.synthesize`), CPU seconds of
-this process. Scaling: `make_dataset` over the same household objects with 1 and with 2
+Rates: each object alone in this process (the synthesizer's `synthesize`), CPU seconds of
+this process, judged by the default success test or a named SimConfig preset. Scaling: `make_dataset` over the same household objects with 1 and with 2
 worker processes, wall clock. Quick preset: `make_dataset(..., preset="quick")` from an
 empty folder, wall clock (convex decompositions cached on disk beforehand are reused).
 Prints a markdown section for benchmarks/README.md.
@@ -24,11 +25,37 @@ import time
 from pathlib import Path
 
 
-def rates(hand, set_name: str, count: int, grasps: int) -> list[dict]:
-    from nicag.data.synthesis import SampleAndClose
+def synthesizer_for(hand, name: str, test: str, budget: int | None):
+    """The synthesizer `name` judging by the success test `test` ("default" or a SimConfig preset)."""
+    import dataclasses
+
+    from nicag import plugins
+    from nicag.sim import SimConfig
+
+    factory = plugins.load(plugins.SYNTHESIZERS, name)
+    default = SimConfig()
+    chosen = default if test == "default" else SimConfig.preset(test)
+    sim = {f.name: getattr(chosen, f.name) for f in dataclasses.fields(SimConfig)
+           if getattr(chosen, f.name) != getattr(default, f.name)}
+    changes = {"sim": sim} | ({"max_attempts": budget} if budget else {})
+    return factory(hand, factory.config_class().replace(**changes))
+
+
+def palm_spread(hand, grasps) -> dict:
+    """Shares of kept grasps with the palm up (< 45 degrees from +z), sideways, down (> 135)."""
+    from nicag.data.hand_frames import hand_frames, palm_angles
+
+    angles = palm_angles(hand_frames(hand), grasps.q.numpy()) if len(grasps) else []
+    n = max(1, len(angles))
+    return {"up": int(sum(a < 45 for a in angles)), "sideways": int(sum(45 <= a <= 135 for a in angles)),
+            "down": int(sum(a > 135 for a in angles)), "n": len(angles), "of": n}
+
+
+def rates(hand, set_name: str, count: int, grasps: int, synthesizer_name: str = "sample_and_close",
+          test: str = "default", budget: int | None = None) -> list[dict]:
     from nicag.objects import load_object_set
 
-    synthesizer = SampleAndClose(hand)
+    synthesizer = synthesizer_for(hand, synthesizer_name, test, budget)
     rows = []
     objects = load_object_set(set_name)
     for k in range(min(count, len(objects))):
@@ -40,7 +67,8 @@ def rates(hand, set_name: str, count: int, grasps: int) -> list[dict]:
         rows.append({"object": obj.name, "grasps": len(result), "attempts": result.attempts,
                      "simulated": result.simulated, "cpu_s": cpu, "wall_s": wall,
                      "grasps_per_cpu_s": len(result) / cpu, "acceptance": result.acceptance,
-                     "simulated_acceptance": result.simulated_acceptance})
+                     "simulated_acceptance": result.simulated_acceptance, "palm": palm_spread(hand, result.grasps),
+                     "stopped": result.stopped})
         print(f"{obj.name:<28} {len(result):>4} grasps {result.attempts:>6} candidates "
               f"{len(result) / cpu:6.2f} grasps/CPU-s  accept {result.acceptance:6.1%}", flush=True)
     return rows
@@ -85,21 +113,27 @@ def quick_preset(hand) -> dict:
 
 def markdown(results: dict) -> str:
     lines = [f"### {results['date']}, {results['machine']}", "",
-             f"`python benchmarks/synthesis.py --objects {results['objects']} --grasps {results['grasps']}`", "",
-             "Sample and close (`nicag.data.synthesis`), one object at a time in one process; rates per CPU second.", "",
-             "| object | grasps | candidates | simulated | grasps / CPU-s | acceptance | per simulated |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+             f"`python benchmarks/synthesis.py --synthesizer {results['synthesizer']} --test {results['test']} "
+             f"--objects {results['objects']} --grasps {results['grasps']}`", "",
+             f"Synthesizer `{results['synthesizer']}`, success test `{results['test']}` "
+             f"(six gravity directions: {results['six_directions']}), one object at a time in one process; "
+             "rates per CPU second; palm up / sideways / down: the palm's approach axis within 45 degrees of "
+             "+z, between, beyond 135.", "",
+             "| object | grasps | candidates | simulated | grasps / CPU-s | acceptance | per simulated | palm up / side / down |",
+             "|---|---:|---:|---:|---:|---:|---:|---|"]
     for set_name in ("household", "adversarial"):
         for r in results["rates"][set_name]:
             lines.append(f"| {r['object']} | {r['grasps']} | {r['attempts']} | {r['simulated']} | "
-                         f"{r['grasps_per_cpu_s']:.2f} | {r['acceptance']:.1%} | {r['simulated_acceptance']:.1%} |")
+                         f"{r['grasps_per_cpu_s']:.2f} | {r['acceptance']:.1%} | {r['simulated_acceptance']:.1%} | "
+                         f"{r['palm']['up']} / {r['palm']['sideways']} / {r['palm']['down']} |")
         rows = results["rates"][set_name]
         if rows:
             grasps = sum(r["grasps"] for r in rows)
             lines.append(f"| **{set_name}, all** | {grasps} | {sum(r['attempts'] for r in rows)} | "
                          f"{sum(r['simulated'] for r in rows)} | {grasps / sum(r['cpu_s'] for r in rows):.2f} | "
                          f"{grasps / sum(r['attempts'] for r in rows):.1%} | "
-                         f"{grasps / max(1, sum(r['simulated'] for r in rows)):.1%} |")
+                         f"{grasps / max(1, sum(r['simulated'] for r in rows)):.1%} | "
+                         + " / ".join(str(sum(r['palm'][k] for r in rows)) for k in ("up", "sideways", "down")) + " |")
     if results.get("scaling"):
         lines += ["", "| processes | objects | grasps | wall s | grasps / s | speedup | load average (1 min) after |",
                   "|---:|---:|---:|---:|---:|---:|---:|"]
@@ -119,7 +153,11 @@ def markdown(results: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hand", default="dlr_hit2")
-    parser.add_argument("--objects", type=int, default=6, help="objects per set for the rates")
+    parser.add_argument("--synthesizer", default="sample_and_close", help="a name in nicag.synthesizers")
+    parser.add_argument("--test", default="default", help="success test: default (SimConfig()) or a preset name")
+    parser.add_argument("--budget", type=int, help="candidates per object at most (the synthesizer's max_attempts)")
+    parser.add_argument("--objects", type=int, default=6, help="household objects for the rates")
+    parser.add_argument("--adversarial", type=int, help="adversarial objects for the rates (default: --objects)")
     parser.add_argument("--grasps", type=int, default=100, help="grasps per object for the rates")
     parser.add_argument("--scaling-objects", type=int, default=4)
     parser.add_argument("--scaling-grasps", type=int, default=40)
@@ -132,15 +170,19 @@ def main() -> None:
     import torch
 
     import nicag
+    from nicag.sim import SimConfig
 
     torch.set_num_threads(1)
     hand = nicag.load_hand(args.hand)
     results = {
         "date": datetime.date.today().isoformat(),
         "machine": f"{cpu_name()}, {os.cpu_count()} CPU cores (shared), Python {platform.python_version()}",
-        "objects": args.objects, "grasps": args.grasps,
-        "rates": {s: [] if args.skip_rates else rates(hand, s, args.objects, args.grasps)
-                  for s in ("household", "adversarial")},
+        "objects": args.objects, "grasps": args.grasps, "synthesizer": args.synthesizer, "test": args.test,
+        "six_directions": len(getattr(SimConfig() if args.test == "default" else SimConfig.preset(args.test),
+                                      "gravity_directions", ())) == 6,
+        "rates": {s: [] if args.skip_rates else rates(hand, s, n, args.grasps, args.synthesizer, args.test, args.budget)
+                  for s, n in (("household", args.objects),
+                               ("adversarial", args.objects if args.adversarial is None else args.adversarial))},
     }
     if not args.skip_scaling:
         results["scaling"] = scaling(hand, args.scaling_objects, args.scaling_grasps)

@@ -69,3 +69,17 @@ def hand_frames(hand) -> HandFrames:
         fingers.setdefault(link_finger[child_of[name]], []).append(k)
     closing = np.sign(np.round(spec.closed - spec.pregrasp, 9))
     return HandFrames(approach, centre, reach, fingers, link_finger, closing)
+
+
+def palm_angles(frames: HandFrames, q) -> np.ndarray:
+    """(N,) degrees between the palm's approach axis of wrists q (N, 4 as w, x, y, z) and +z.
+
+    Below 45: palm up (under the object); above 135: palm down; between: sideways.
+    """
+    import torch
+
+    from nicag.rotations import quat_to_matrix
+
+    rotation = quat_to_matrix(torch.as_tensor(np.asarray(q, dtype=np.float64))).numpy()
+    up = (rotation @ frames.approach)[..., 2]
+    return np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))

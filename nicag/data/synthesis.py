@@ -235,6 +235,8 @@ class SampleAndClose:
     SynthesisResult; see the module docstring for the algorithm.
     """
 
+    config_class = SynthesisConfig
+
     def __init__(self, hand, config: SynthesisConfig | Mapping | None = None):
         from nicag.data.hand_frames import hand_frames
         from nicag.hand import load_hand
