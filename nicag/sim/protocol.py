@@ -123,7 +123,9 @@ class Protocol:
         reasons: list[str] = []
         penetration = self._place(position, quat, theta)
         try:
-            if cfg.needs_overlap:
+            # MuJoCo's geometry contains the real meshes (each convex part holds its piece of
+            # the object, each hand geom is the URDF's shape or its hull): no overlap there, none here
+            if cfg.needs_overlap and penetration > 0:
                 if overlap is None:
                     raise RuntimeError("this SimConfig bounds the initial overlap: pass an overlap callable")
                 depth, volume = (float(v) for v in overlap(position, quat, theta))
