@@ -14,7 +14,7 @@ import pytest
 import trimesh
 
 from nicag.cli.main import main
-from nicag.data.errors import DatasetError
+from nicag.errors import JobError
 from nicag.data.make import make_dataset
 from nicag.data.storage import open_dataset, validate_dataset
 from nicag.objects import load_object_set
@@ -64,10 +64,10 @@ def test_a_finished_dataset_is_left_alone(objects, uninterrupted):
 
 
 def test_other_settings_are_refused(objects, uninterrupted, tmp_path):
-    with pytest.raises(DatasetError, match="other settings .*grasps"):
+    with pytest.raises(JobError, match="another `nicag data make` job .*grasps: 5, now 6.*--restart"):
         make_dataset(uninterrupted, "dlr_hit2", objects, **{**SMALL, "grasps": 6})
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(DatasetError, match="not a nicag dataset"):
+    with pytest.raises(JobError, match="not the output of `nicag data make`"):
         make_dataset(tmp_path, "dlr_hit2", objects, **SMALL)
 
 

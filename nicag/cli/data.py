@@ -10,22 +10,31 @@ def add_parser(sub) -> None:
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
 
+    from nicag.cli.options import count
+
     make = actions.add_parser("make", help="synthesize grasps object by object into a dataset folder (resumable)")
     make.add_argument("--hand", required=True, help="a registered hand name or a URDF path")
-    make.add_argument("--objects", default="household", help="an object set (household, adversarial, folder, ...)")
-    make.add_argument("--objects-path", metavar="DIR", help="folder of meshes (for --objects folder)")
-    make.add_argument("--out", required=True, metavar="DIR", help="the dataset folder (made, or continued)")
+    make.add_argument("--objects", default="household",
+                      help="an object set (household, adversarial, folder, ...; default household)")
+    make.add_argument("--objects-path", metavar="DIR", help="folder of meshes (needed by --objects folder)")
+    make.add_argument("--out", required=True, metavar="DIR",
+                      help="the dataset folder (made, or continued with the same settings)")
     make.add_argument("--preset", default="quick", choices=("quick", "paper"), help="sizes (default: quick)")
     make.add_argument("--synthesizer", metavar="NAME",
                       help="a registered grasp synthesizer (optimize, sample_and_close; default: optimize)")
-    make.add_argument("--objects-limit", type=int, metavar="N", help="experiences in the stream")
-    make.add_argument("--grasps", type=int, metavar="N", help="grasps per object")
-    make.add_argument("--min-grasps", type=int, metavar="N", help="objects with fewer grasps are skipped")
-    make.add_argument("--points", type=int, metavar="N", help="points per object cloud (default 1024)")
-    make.add_argument("--workers", type=int, metavar="N", help="processes (default: every core)")
+    make.add_argument("--objects-limit", type=count, metavar="N",
+                      help="experiences in the stream (default: the preset's, quick 12, paper 278)")
+    make.add_argument("--grasps", type=count, metavar="N",
+                      help="grasps per object (default: the preset's, quick 200, paper 3600)")
+    make.add_argument("--min-grasps", type=count, metavar="N",
+                      help="objects with fewer grasps are skipped (default: the preset's, quick 200, paper 1000)")
+    make.add_argument("--points", type=count, metavar="N", help="points per object cloud (default 1024)")
+    make.add_argument("--workers", type=count, metavar="N", help="processes (default: every core)")
     make.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     make.add_argument("--ray", action="store_true", help="run objects as Ray tasks when Ray is installed")
     make.add_argument("--quiet", action="store_true", help="no progress bar")
+    make.add_argument("--restart", action="store_true",
+                      help="delete the dataset in --out, if `nicag data make` made it, and start over")
     make.set_defaults(run=run_make)
 
     info = actions.add_parser("info", help="hand, sizes, splits and per-object synthesis figures of a dataset")
@@ -52,20 +61,23 @@ def add_parser(sub) -> None:
     importer.add_argument("--scale", type=float, default=1.0, help="mesh (and grasp frame) scale to metres")
     importer.add_argument("--no-center", action="store_true", help="keep the mesh frame (default: centre of mass)")
     importer.add_argument("--fix-couplings", action="store_true", help="set coupled joints from their sources")
-    importer.add_argument("--points", type=int, default=1024, help="points per object cloud")
+    importer.add_argument("--points", type=count, default=1024, help="points per object cloud (default 1024)")
     importer.add_argument("--seed", type=int, default=0, help="seed of clouds and splits")
     importer.set_defaults(run=run_import)
 
 
 def run_make(args) -> int:
     from nicag.data.make import make_dataset
+    from nicag.errors import InputError
 
+    if args.objects == "folder" and not args.objects_path:
+        raise InputError("--objects folder needs --objects-path DIR, the folder of mesh files")
     params = {"path": args.objects_path} if args.objects_path else None
     dataset = make_dataset(
         args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
         grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,
         object_params=params, synthesizer=args.synthesizer, use_ray=args.ray, progress=not args.quiet,
-        log=lambda message: print(message, file=sys.stderr),
+        restart=args.restart, log=lambda message: print(message, file=sys.stderr),
     )
     summary = dataset.summary()
     print(f"{dataset.path}: {summary['experiences']} experiences, {summary['grasps']} grasps"

@@ -150,6 +150,7 @@ def make_dataset(
     progress: bool = True,
     stop_after: int | None = None,
     log: Callable[[str], None] | None = None,
+    restart: bool = False,
 ):
     """Make (or finish) the dataset in folder `out` and return it as a GraspDataset.
 
@@ -159,7 +160,9 @@ def make_dataset(
     seed (each object's seed is `object_seed(name, seed)`; the stream order is shuffled
     with it). stop_after: commit at most this many objects in this call, then return (the
     dataset stays incomplete and a later call continues). use_ray: run objects as Ray tasks
-    when Ray is installed (processes otherwise).
+    when Ray is installed (processes otherwise). The folder records its job (nicag.jobs):
+    other settings or objects are refused naming the difference, unless `restart`, which
+    deletes the folder and starts over.
     """
     from nicag.data.storage import (GraspDataset, experience_file_name, new_manifest, read_manifest,
                                     write_experience, write_manifest, OBJECTS_DIR, MANIFEST)
@@ -170,7 +173,7 @@ def make_dataset(
     hand = load_hand(hand)
     limit = _positive(p.objects_limit if objects_limit is None else objects_limit, "objects_limit")
     per_object = _positive(p.grasps if grasps is None else grasps, "grasps")
-    minimum = min(per_object, p.min_grasps if min_grasps is None else int(min_grasps))
+    minimum = min(per_object, _positive(p.min_grasps if min_grasps is None else min_grasps, "min_grasps"))
     n_points = _positive(p.points if points is None else points, "points")
     workers = _workers(p.workers if workers is None else workers)
     name = SYNTHESIZER if synthesizer is None else synthesizer
@@ -185,18 +188,20 @@ def make_dataset(
                         "success_test": sim_config.success_test()})
     sim = _jsonable(dataclasses.asdict(sim_config))
     out = Path(out)
-    if (out / MANIFEST).is_file():
+    from nicag.jobs import claim_folder
+
+    claim = claim_folder(out, _job(hand, recipe, sources), restart=restart,
+                         adopt=lambda folder: _adopt(folder, hand, recipe))
+    if claim.resuming and (out / MANIFEST).is_file():
         manifest = read_manifest(out)
-        _check_same_recipe(out, manifest, hand, recipe)
         if manifest.get("complete"):
             say(f"{out}: complete, nothing to do")
             return GraspDataset(out)
     else:
-        if out.exists() and any(out.iterdir()):
-            raise DatasetError(f"{out}: exists and is not a nicag dataset; choose an empty or new folder")
         manifest = new_manifest(hand, "nicag data make", recipe, sim, n_points)
         manifest["stream_seed"] = int(seed)
-        write_manifest(out, manifest)
+        with claim.writing():
+            write_manifest(out, manifest)
 
     done = {e["name"] for e in manifest["experiences"]} | {s["name"] for s in manifest["skipped"]}
     pending = [k for k, name in enumerate(names) if name not in done]
@@ -206,7 +211,7 @@ def make_dataset(
                    object_seed(names[k], seed), n_points)
              for k in pending]
     if kept and tasks:
-        say(f"{out}: resuming after {len(done)} objects ({kept} kept)")
+        say(f"{out}: resuming at object {len(done) + 1} of {len(names)} ({kept} of {limit} kept so far)")
 
     from tqdm.auto import tqdm
 
@@ -269,17 +274,19 @@ def _run_processes(tasks, workers, commit, on_grasps, finished, may_start, progr
         return
     import multiprocessing
     import queue as queue_module
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
+    from nicag.processes import watched_manager, worker_pool
+
     context = multiprocessing.get_context("spawn")
-    manager = context.Manager() if progress else None
+    manager = watched_manager(context) if progress else None  # it, too, ends with this process
     updates = manager.Queue() if manager else None
     todo = list(tasks)
     running, ready = {}, {}
     next_commit = 0
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init) as pool:
+        with worker_pool(workers, context, _worker_init) as pool:
             while True:
                 # start work while it can only be needed: never more than the limit can use
                 while todo and len(running) < workers and may_start(len(running) + len(ready)) and not finished():
@@ -438,6 +445,37 @@ def _stream_order(names: list[str], seed: int) -> list[str]:
 
     permutation = np.random.default_rng([int(seed), 2]).permutation(len(names))
     return [names[k] for k in permutation]
+
+
+def _job(hand, recipe: dict, sources):
+    """The job a dataset folder records: hand and recipe as options; the meshes of a folder
+    set, or of the objects given, as input by their digest."""
+    from nicag.checksum import folder_digest, sha256_bytes
+    from nicag.data.storage import hand_record
+    from nicag.jobs import Job, input_record
+    from nicag.objects.folder import MESH_SUFFIXES
+
+    record, inputs = recipe["objects"], {}
+    path = (record.get("params") or {}).get("path") if "set" in record else None
+    if path is not None and Path(path).is_dir():
+        inputs["objects"] = input_record(path, folder_digest(path, MESH_SUFFIXES))
+    elif "names" in record:
+        meshes = b"".join(o.mesh.vertices.tobytes() + o.mesh.faces.tobytes() for o in sources)
+        inputs["objects"] = {"path": None, "sha256": sha256_bytes(meshes)}
+    return Job("nicag data make", inputs, {"hand": _jsonable(hand_record(hand)), **recipe})
+
+
+def _adopt(folder: Path, hand, recipe: dict) -> bool:
+    """A dataset made before folders recorded their job continues when its recipe agrees."""
+    from nicag.data.storage import MANIFEST, read_manifest
+
+    if not (folder / MANIFEST).is_file():
+        return False
+    manifest = read_manifest(folder)
+    if manifest.get("created_by") != "nicag data make":
+        return False
+    _check_same_recipe(folder, manifest, hand, recipe)
+    return True
 
 
 def _check_same_recipe(out: Path, manifest: dict, hand, recipe: dict) -> None:
