@@ -76,3 +76,67 @@ def test_every_cli_command_is_documented():
     text = (DOCS / "cli.md").read_text()
     missing = [c for c in _cli_commands() if c not in text]
     assert not missing, f"not in docs/cli.md: {missing}"
+
+
+def _leaf_parsers() -> dict:
+    from nicag.cli.main import build_parser
+
+    leaves = {}
+
+    def walk(parser, prefix):
+        subs = [a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction"]
+        if not subs:
+            leaves[prefix] = parser
+        for action in subs:
+            for name, child in action.choices.items():
+                walk(child, f"{prefix} {name}")
+
+    walk(build_parser(), "nicag")
+    return leaves
+
+
+def _options(parser) -> set[str]:
+    return {max(a.option_strings, key=len) for a in parser._actions if a.option_strings and a.dest != "help"}
+
+
+def _documented_options(command: str) -> set[str] | None:
+    """The options in the synopsis of `command`'s row of docs/cli.md (None: no row)."""
+    for line in (DOCS / "cli.md").read_text().splitlines():
+        match = re.match(r"\|\s*`([^`]*)`", line)
+        if match and re.match(rf"{re.escape(command)}(\s|$)", match.group(1)):
+            return set(re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", match.group(1)))
+    return None
+
+
+@pytest.mark.parametrize("command", sorted(_leaf_parsers()))
+def test_every_option_of_every_command_is_in_its_row_of_cli_md(command):
+    documented = _documented_options(command)
+    assert documented is not None, f"docs/cli.md has no row for {command}"
+    options = _options(_leaf_parsers()[command])
+    assert documented == options, (f"{command}: missing from docs/cli.md {sorted(options - documented)}, "
+                                   f"documented but not an option {sorted(documented - options)}")
+
+
+@pytest.mark.parametrize("command", sorted(_leaf_parsers()))
+def test_every_option_has_help_and_shows_its_default(command):
+    import argparse
+
+    for action in _leaf_parsers()[command]._actions:
+        if action.dest == "help":
+            continue
+        name = max(action.option_strings, key=len) if action.option_strings else action.dest
+        assert action.help, f"{command} {name} has no help text"
+        if action.default not in (None, False, argparse.SUPPRESS) and action.option_strings:
+            assert "default" in action.help, f"{command} {name}: help does not show its default {action.default!r}"
+
+
+def test_defaults_taken_from_presets_are_the_presets():
+    from nicag.data.make import PRESETS
+    from nicag.train import TRAIN_PRESETS
+
+    leaves = _leaf_parsers()
+    helps = {c: {max(a.option_strings, key=len): a.help for a in p._actions if a.option_strings}
+             for c, p in leaves.items()}
+    assert ", ".join(f"{n} {p.epochs}" for n, p in TRAIN_PRESETS.items()) in helps["nicag train"]["--epochs"]
+    for option, field in (("--objects-limit", "objects_limit"), ("--grasps", "grasps"), ("--min-grasps", "min_grasps")):
+        assert ", ".join(f"{n} {getattr(p, field)}" for n, p in PRESETS.items()) in helps["nicag data make"][option]

@@ -58,11 +58,11 @@ def add_parser(sub) -> None:
     importer.add_argument("folder", help="folder with <stem>.npz and <stem>.obj|.stl|.ply|.off per object")
     importer.add_argument("--hand", required=True, help="the hand the grasps are for")
     importer.add_argument("--out", required=True, metavar="DIR", help="the dataset folder (made, or added to)")
-    importer.add_argument("--scale", type=float, default=1.0, help="mesh (and grasp frame) scale to metres")
+    importer.add_argument("--scale", type=float, default=1.0, help="mesh (and grasp frame) scale to metres (default 1.0)")
     importer.add_argument("--no-center", action="store_true", help="keep the mesh frame (default: centre of mass)")
     importer.add_argument("--fix-couplings", action="store_true", help="set coupled joints from their sources")
     importer.add_argument("--points", type=count, default=1024, help="points per object cloud (default 1024)")
-    importer.add_argument("--seed", type=int, default=0, help="seed of clouds and splits")
+    importer.add_argument("--seed", type=int, default=0, help="seed of clouds and splits (default 0)")
     importer.set_defaults(run=run_import)
 
 

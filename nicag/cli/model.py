@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
                      help="a mesh file (.obj, .stl, .ply, .off; grasps in its own frame) or an object name "
                           "like household/mug_03 (grasps in its centred frame)")
     gen.add_argument("-n", type=int, default=20, help="grasps to generate (default 20)")
-    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--seed", type=int, default=0, help="seed of the drawn codes (default 0)")
     gen.add_argument("--oversample", type=int, metavar="K",
                      help="draw K codes per grasp and keep the most self-consistent (default 5; 1 keeps every draw)")
     gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta, frame, origin, ...)")

@@ -11,7 +11,7 @@ def add_parser(sub) -> None:
     listing.add_argument("group", nargs="?", help="one group, e.g. hands or nicag.strategies")
     listing.set_defaults(run=run_list)
     check = actions.add_parser("validate", help="load every plugin and report the broken ones")
-    check.add_argument("group", nargs="?")
+    check.add_argument("group", nargs="?", help="one group, e.g. hands or nicag.strategies (default: every group)")
     check.set_defaults(run=run_validate)
 
 
