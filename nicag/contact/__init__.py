@@ -16,7 +16,7 @@ import numpy as np
 
 from nicag.contact.evaluator import (
     COARSE_SPACING, DEFAULT_CONTACT_TOLERANCE, FINE_SPACING, ContactEvaluator, Contacts, overlap_depth)
-from nicag.contact._solids import PartSurfaces, count_inside_union, hand_solids, solid
+from nicag.contact._solids import PartSurfaces, VoxelIndex, _voxel_margin, count_inside_union, hand_parts, hand_solids, near_object, solid
 from nicag.contact.surface import ClosedSurface, _check_pitch, closed_mesh, surface_of
 from nicag.errors import InputError
 
@@ -71,19 +71,12 @@ def penetration_depth(hand_mesh, object_mesh) -> float:
     if not is_parts:
         points = _hand_points(hand_mesh)
         return float(surface.max_depth(points)[0]) if len(points) else 0.0
-    hand_solids(hand_mesh)  # refuses open parts, NaN and other types by name
-    named = list(hand_mesh.values()) if isinstance(hand_mesh, Mapping) else (
-        [hand_mesh] if isinstance(hand_mesh, trimesh.Trimesh) else list(hand_mesh))
-    meshes, links = [], []
-    for k, mesh in enumerate(named):  # the components of one mesh may overlap each other
-        components = mesh.split(only_watertight=False)
-        meshes += components
-        links += [k] * len(components)
-    link = np.asarray(links, dtype=np.intp)
-    solids = [solid(m, f"hand mesh part {k}") for k, m in enumerate(meshes)]
-    shapes = PartSurfaces(meshes, link, COARSE_SPACING, FINE_SPACING)
-    poses = np.broadcast_to(np.eye(4), (1, len(named), 4, 4))
-    return float(overlap_depth(surface, shapes, solids, link, poses, len(named), False)[0])
+    parts, owner = hand_parts(hand_mesh)  # refuses open parts, NaN and other types by name
+    solids = [solid(m, f"hand mesh part {k}") for k, m in enumerate(parts)]
+    samples = PartSurfaces(parts, owner, COARSE_SPACING, FINE_SPACING)
+    n_meshes = int(owner.max()) + 1
+    poses = np.broadcast_to(np.eye(4), (1, n_meshes, 4, 4))  # the parts are posed already
+    return float(overlap_depth(surface, samples, solids, poses, n_meshes, False)[0])
 
 
 def penetration_volume(hand_mesh, object_mesh, pitch: float = 0.005, voxels: str = "inside") -> float:
@@ -95,13 +88,12 @@ def penetration_volume(hand_mesh, object_mesh, pitch: float = 0.005, voxels: str
     voxels: "inside" (lattice points k * pitch strictly inside the object) or "trimesh"
     (the centres of `object_mesh.voxelized(pitch).fill()`, surface voxels included).
     """
-    from scipy.spatial import cKDTree
-
     pitch = _check_pitch(pitch)
     solids = hand_solids(hand_mesh)
-    centres = surface_of(object_mesh, "object mesh").voxel_centres(pitch, voxels)
+    surface = surface_of(object_mesh, "object mesh")
+    centres = surface.voxel_centres(pitch, voxels)
     if len(centres) == 0 or not solids:
         return 0.0
-    eye = np.broadcast_to(np.eye(3), (1, len(solids), 3, 3))
-    count = count_inside_union(centres, cKDTree(centres), solids, eye, np.zeros((1, len(solids), 3)))[0]
-    return float(count * pitch**3)
+    eye, zero = np.broadcast_to(np.eye(3), (1, len(solids), 3, 3)), np.zeros((1, len(solids), 3))
+    near = near_object(surface, solids, eye, zero, _voxel_margin(pitch, voxels))
+    return float(count_inside_union(VoxelIndex(centres, pitch), solids, eye, zero, near)[0] * pitch**3)

@@ -1,5 +1,6 @@
-"""The hand as a union of closed solids: how many points lie inside that union, how deep
-points lie inside each solid, and fixed samples of the solids' surfaces."""
+"""The hand as a union of closed solids: exact inside tests and depths per solid, which
+parts of a posed hand can meet an object at all, the object's voxel centres inside the
+union, and fixed samples of the solids' surfaces."""
 
 from __future__ import annotations
 
@@ -10,6 +11,52 @@ import numpy as np
 
 from nicag.contact.surface import ClosedSurface
 from nicag.errors import InputError
+
+
+class Primitive:
+    """A URDF box, cylinder (axis z) or sphere placed by `origin` in its link's frame, with
+    exact signed distances: no meshing error, and a few operations per point where a
+    meshed sphere has 320 face planes."""
+
+    def __init__(self, kind: str, size, origin):
+        self.kind = kind
+        self.size = np.asarray(size, dtype=np.float64)
+        origin = np.asarray(origin, dtype=np.float64)
+        self.rotation, self.centre = origin[:3, :3], origin[:3, 3]
+        if kind == "box":
+            self.half = self.size / 2
+        elif kind == "cylinder":
+            self.half = np.array([self.size[0], self.size[0], self.size[1] / 2])
+        elif kind == "sphere":
+            self.half = np.full(3, self.size[0])
+        else:
+            raise InputError(f"no exact distance for geometry kind {kind!r}")
+        self.radius = float(self.size[0]) if kind == "sphere" else float(
+            np.hypot(self.size[0], self.size[1] / 2) if kind == "cylinder" else np.linalg.norm(self.half))
+        self.box_centre, self.box_rotation = self.centre, self.rotation  # with half: a box around it
+
+    def depth(self, points: np.ndarray) -> np.ndarray:
+        """(N,) for points in the link's frame: distance to the surface inside, minus the
+        distance outside (exact)."""
+        p = (points - self.centre) @ self.rotation  # rows: R^T (p - c)
+        if self.kind == "sphere":
+            return self.size[0] - np.linalg.norm(p, axis=1)
+        if self.kind == "box":
+            q = np.abs(p) - self.half
+        else:
+            q = np.stack([np.hypot(p[:, 0], p[:, 1]) - self.size[0], np.abs(p[:, 2]) - self.half[2]], axis=1)
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        return -(outside + np.minimum(q.max(axis=1), 0.0))
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool, faces counting as inside."""
+        return self.depth(points) >= 0
+
+
+def _bounding_box(solid, mesh) -> None:
+    """The link-frame bounding box of a meshed solid, as (centre, box_rotation, half)."""
+    lo, hi = mesh.bounds
+    solid.box_centre, solid.box_rotation, solid.half = (lo + hi) / 2, np.eye(3), (hi - lo) / 2
 
 
 class ConvexSolid:
@@ -24,6 +71,7 @@ class ConvexSolid:
         self.radius = float(np.linalg.norm(mesh.vertices - self.centre, axis=1).max())
         # Within the inscribed ball every point is inside: only the shell needs the planes.
         self.inner_radius = float(max(0.0, (self.planes[:, 3] - self.planes[:, :3] @ self.centre).min()))
+        _bounding_box(self, mesh)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(N,) bool for points in the solid's own frame (faces count as inside)."""
@@ -47,6 +95,7 @@ class MeshSolid:
         self.surface = ClosedSurface(mesh, name)
         self.centre = mesh.bounds.mean(axis=0)
         self.radius = float(np.linalg.norm(mesh.vertices - self.centre, axis=1).max())
+        _bounding_box(self, mesh)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(N,) bool for points in the solid's own frame."""
@@ -66,9 +115,10 @@ def solid(mesh, name: str):
     return ConvexSolid(mesh) if mesh.is_convex else MeshSolid(mesh, name)
 
 
-def hand_solids(hand_mesh) -> list:
-    """The closed parts of a hand mesh: each connected component of a Trimesh, or of each
-    mesh in a sequence or mapping (e.g. `Hand.link_meshes(grasp)`)."""
+def hand_parts(hand_mesh) -> tuple[list, np.ndarray]:
+    """(closed parts, index of the mesh each came from) of a hand mesh: each connected
+    component of a Trimesh, or of each mesh in a sequence or mapping (e.g.
+    `Hand.link_meshes(grasp)`). Open parts, NaN and other types are refused by name."""
     import trimesh
 
     if isinstance(hand_mesh, trimesh.Trimesh):
@@ -80,8 +130,8 @@ def hand_solids(hand_mesh) -> list:
     else:
         kind = type(hand_mesh).__name__
         raise InputError(f"hand mesh must be a trimesh.Trimesh (or a list or dict of them), got {kind}")
-    solids = []
-    for name, mesh in named:
+    parts, owner = [], []
+    for k, (name, mesh) in enumerate(named):
         if not isinstance(mesh, trimesh.Trimesh):
             raise InputError(f"{name} must be a trimesh.Trimesh, got {type(mesh).__name__}")
         if len(mesh.faces) == 0:
@@ -90,64 +140,85 @@ def hand_solids(hand_mesh) -> list:
             raise InputError(f"{name} has NaN or inf vertex coordinates")
         if not mesh.is_watertight:  # checked whole: splitting would patch small holes
             raise InputError(f"{name} is not closed, so it has no inside; the hand must be made of closed parts")
-        parts = mesh.split(only_watertight=False)
-        for k, part in enumerate(parts):
-            solids.append(solid(part, f"{name} component {k}" if len(parts) > 1 else name))
-    return solids
+        components = mesh.split(only_watertight=False)
+        parts += list(components)
+        owner += [k] * len(components)
+    return parts, np.asarray(owner, dtype=np.intp)
 
 
-def count_inside_union(
-    points: np.ndarray, tree, solids: list, rotations: np.ndarray, translations: np.ndarray
-) -> np.ndarray:
-    """(B,) how many of `points` lie inside at least one solid, per pose of the solids.
+def hand_solids(hand_mesh) -> list:
+    """The closed parts of a hand mesh (see hand_parts) as solids."""
+    parts, _ = hand_parts(hand_mesh)
+    return [solid(part, f"hand mesh part {k}") for k, part in enumerate(parts)]
 
-    tree: a cKDTree of points. rotations (B, S, 3, 3) and translations (B, S, 3) place
-    solid s (defined in its own frame) in the points' frame for batch entry b.
+
+def near_object(surface, solids: list, rotations: np.ndarray, translations: np.ndarray,
+                margin: float = 0.0) -> np.ndarray:
+    """(B, S) bool: solid s in pose b may come within `margin` of the object. A solid is
+    clear when its bounding sphere's centre is outside the object and farther from its
+    surface than the sphere's radius plus the margin; one cheap query for all centres."""
+    centres = np.einsum("bsij,sj->bsi", rotations, np.array([s.centre for s in solids])) + translations
+    side, lower, _, _ = surface._classify(centres.reshape(-1, 3))
+    radii = np.tile(np.array([s.radius for s in solids]) + margin, len(rotations))
+    return ~((side > 0) & (lower > radii * (1 + 1e-9) + surface.tolerance)).reshape(rotations.shape[:2])
+
+
+def _voxel_margin(pitch: float, voxels: str) -> float:
+    """How far outside the object a voxel centre may lie: the filled grid ("trimesh") keeps
+    voxels the surface passes through, whose centres are up to half a diagonal out."""
+    return pitch * np.sqrt(3) / 2 * (1 + 1e-9) if voxels == "trimesh" else 0.0
+
+
+class VoxelIndex:
+    """Points on a lattice of spacing `pitch` (the object's voxel centres), indexed by a 3-D
+    array, so that the centres inside a box are read off a slice instead of searched."""
+
+    def __init__(self, points: np.ndarray, pitch: float):
+        self.points, self.pitch = points, pitch
+        self.origin = points.min(axis=0) if len(points) else np.zeros(3)
+        cells = np.rint((points - self.origin) / pitch).astype(np.int64)
+        on_lattice = np.abs(self.origin + cells * pitch - points).max(initial=0.0) <= 1e-6 * pitch
+        shape = cells.max(axis=0) + 1 if len(points) else np.zeros(3, dtype=np.int64)
+        self.grid = None
+        if on_lattice and np.prod(shape) <= 50_000_000:  # else every part tests every point
+            self.grid = np.full(tuple(shape), -1, dtype=np.int32)
+            self.grid[tuple(cells.T)] = np.arange(len(points), dtype=np.int32)
+
+    def in_box(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Indices of the points within the axis-aligned box [lo, hi]."""
+        if self.grid is None:
+            return np.flatnonzero(((self.points >= lo) & (self.points <= hi)).all(axis=1))
+        first = np.maximum(np.ceil((lo - self.origin) / self.pitch - 1e-9).astype(np.int64), 0)
+        last = np.minimum(np.floor((hi - self.origin) / self.pitch + 1e-9).astype(np.int64) + 1, self.grid.shape)
+        if (last <= first).any():
+            return np.zeros(0, dtype=np.intp)
+        block = self.grid[first[0]:last[0], first[1]:last[1], first[2]:last[2]]
+        return block[block >= 0].astype(np.intp)
+
+
+def count_inside_union(voxels: VoxelIndex, solids: list, rotations: np.ndarray, translations: np.ndarray,
+                       near: np.ndarray | None = None) -> np.ndarray:
+    """(B,) how many of the indexed points lie inside at least one solid, per pose.
+
+    rotations (B, S, 3, 3) and translations (B, S, 3) place solid s (defined in its own
+    frame) in the points' frame for batch entry b; near (B, S) bool: the pairs worth
+    testing (default all). Each solid tests only the points in its posed bounding box.
     """
     batch, n_solids = rotations.shape[:2]
-    centres = np.einsum("bsij,sj->bsi", rotations, np.array([s.centre for s in solids])) + translations
-    radii = np.tile(np.array([s.radius for s in solids]) * (1 + 1e-9), batch)
-    near = tree.query_ball_point(centres.reshape(-1, 3), radii).reshape(batch, n_solids)
-    dense = batch * len(points) <= 50_000_000  # a (batch, points) bool table, else sorted keys
-    table = np.zeros((batch, len(points)), dtype=bool) if dense else None
+    near = np.ones((batch, n_solids), dtype=bool) if near is None else near
     hits = []
-    for k, part in enumerate(solids):
-        lists = near[:, k]
-        sizes = np.fromiter(map(len, lists), dtype=np.intp, count=batch)
-        if not sizes.any():
-            continue
-        index = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp, count=int(sizes.sum()))
-        owner = np.repeat(np.arange(batch), sizes)
-        local = np.einsum("kji,kj->ki", rotations[owner, k], points[index] - translations[owner, k])
-        inside = part.contains(local)
-        if dense:
-            table[owner[inside], index[inside]] = True
-        else:
-            hits.append(owner[inside] * len(points) + index[inside])
-    if dense:
-        return table.sum(axis=1)
+    for b, k in zip(*np.nonzero(near)):
+        part, rotation, translation = solids[k], rotations[b, k], translations[b, k]
+        to_world = rotation @ part.box_rotation
+        centre = rotation @ part.box_centre + translation
+        reach = np.abs(to_world) @ part.half
+        index = voxels.in_box(centre - reach, centre + reach)
+        if index.size:
+            local = (voxels.points[index] - translation) @ rotation  # rows: R^T (p - t)
+            hits.append(b * len(voxels.points) + index[part.contains(local)])
     if not hits:
         return np.zeros(batch, dtype=np.int64)
-    return np.bincount(np.unique(np.concatenate(hits)) // len(points), minlength=batch)
-
-
-def _near_parts(points: np.ndarray, tree, solids: list, rotations: np.ndarray, translations: np.ndarray,
-                margin: float = 0.0):
-    """Per solid k: (owner batch entries, point indices, points in the solid's frame) for the
-    points within the solid's bounding sphere (grown by `margin`) in each pose."""
-    batch, n_solids = rotations.shape[:2]
-    centres = np.einsum("bsij,sj->bsi", rotations, np.array([s.centre for s in solids])) + translations
-    radii = np.tile((np.array([s.radius for s in solids]) + margin) * (1 + 1e-9), batch)
-    near = tree.query_ball_point(centres.reshape(-1, 3), radii).reshape(batch, n_solids)
-    for k in range(n_solids):
-        lists = near[:, k]
-        sizes = np.fromiter(map(len, lists), dtype=np.intp, count=batch)
-        if not sizes.any():
-            continue
-        index = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp, count=int(sizes.sum()))
-        owner = np.repeat(np.arange(batch), sizes)
-        local = np.einsum("kji,kj->ki", rotations[owner, k], points[index] - translations[owner, k])
-        yield k, owner, index, local
+    return np.bincount(np.unique(np.concatenate(hits)) // max(len(voxels.points), 1), minlength=batch)
 
 
 def _ranges(first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +243,6 @@ class Cells:
         gap, owner = cKDTree(coarse).query(fine)
         order = np.argsort(owner, kind="stable")
         self.fine, self.coarse = fine[order], coarse
-        self.gap = gap[order] * (1 + 1e-9) + 1e-12  # each fine point's distance to its coarse point
         reach = np.zeros(len(coarse))
         np.maximum.at(reach, owner, gap)
         self.reach = reach * (1 + 1e-9) + 1e-12
@@ -183,24 +253,43 @@ class Cells:
         return _ranges(self.start[coarse_index], self.start[coarse_index + 1])
 
 
-def depth_in_solids(cells: Cells, coarse_tree, solids: list, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+def depth_in_solids(cells: Cells, coarse_tree, solids: list, rotations: np.ndarray, translations: np.ndarray,
+                    near: np.ndarray) -> np.ndarray:
     """(B, S) per pose and solid: the largest distance to the solid's surface among the fine
     points of `cells` inside it (0 if none is deeper than a millionth of the solid's size).
     coarse_tree: a cKDTree of cells.coarse; rotations and translations as in
-    count_inside_union. Only cells whose coarse point could reach inside are measured."""
+    count_inside_union, near (B, S) the pairs to measure. Only the cells whose coarse
+    point could reach inside are expanded to their fine points."""
     depth = np.zeros(rotations.shape[:2])
-    margin = float(cells.reach.max()) if len(cells.reach) else 0.0
-    for k, owner, index, local in _near_parts(cells.coarse, coarse_tree, solids, rotations, translations, margin):
-        part = solids[k]
-        keep = np.flatnonzero(part.depth(local) + cells.reach[index] > 0)
-        if keep.size == 0:
+    pairs = np.argwhere(near)
+    if len(pairs) == 0 or len(cells.coarse) == 0:
+        return depth
+    b, k = pairs[:, 0], pairs[:, 1]
+    rot, trans = rotations[b, k], translations[b, k]
+    margin = float(cells.reach.max())
+    centres = np.einsum("pij,pj->pi", rot, np.array([s.centre for s in solids])[k]) + trans
+    radii = (np.array([s.radius for s in solids])[k] + margin) * (1 + 1e-9)
+    lists = coarse_tree.query_ball_point(centres, radii)
+    for p, found in enumerate(lists):
+        if not found:
             continue
-        fine, which = cells.expand(index[keep])
-        who = owner[keep][which]
-        points = np.einsum("kji,kj->ki", rotations[who, k], cells.fine[fine] - translations[who, k])
-        value = part.depth(points)
-        hit = value > 1e-6 * part.radius  # a point on a face touches, it does not penetrate
-        np.maximum.at(depth[:, k], who[hit], value[hit])
+        part = solids[k[p]]
+        index = np.asarray(found, dtype=np.intp)
+        at_coarse = part.depth((cells.coarse[index] - trans[p]) @ rot[p])
+        best = max(float(at_coarse.max()), 0.0)  # the coarse points are fine points too
+        bound = at_coarse + cells.reach[index]
+        order = np.argsort(-bound[bound > best], kind="stable")
+        index, bound = index[bound > best][order], bound[bound > best][order]
+        take = 4  # the cells with the highest bounds first: they raise the bar for the rest
+        while index.size:
+            fine, _ = cells.expand(index[:take])
+            best = max(best, float(part.depth((cells.fine[fine] - trans[p]) @ rot[p]).max()))
+            index, bound = index[take:], bound[take:]
+            index = index[bound > best]
+            bound = bound[bound > best]
+            take *= 4
+        if best > 1e-6 * part.radius:  # a point on a face touches, it does not penetrate
+            depth[b[p], k[p]] = best
     return depth
 
 
@@ -215,19 +304,19 @@ def surface_samples(mesh, spacing: float, max_samples: int = 500_000) -> tuple[n
 
 class PartSurfaces:
     """Fixed samples of the surfaces of closed parts, each in its link's frame, as Cells per
-    part: the coarse samples bound the depth of their cells, the fine ones (every surface
-    point within `covering` of one) are measured only where a cell could hold the deepest
-    point.
+    part: a coarse sample's depth bounds those of its cell, so only the cells that could
+    hold the deepest point are expanded to their fine samples (every surface point within
+    `covering` of one).
 
     parts: closed trimesh parts in their link frames; links: the link index of each. A
     sample strictly inside another part of the same link is not on the hand's surface and
-    is dropped.
+    is dropped. Part k's coarse samples are coarse[part_start[k]:part_start[k + 1]].
     """
 
     def __init__(self, parts: list, links, coarse_spacing: float, fine_spacing: float):
         links = np.asarray(links, dtype=np.intp)
         solids = [solid(part, f"part {k}") for k, part in enumerate(parts)]
-        coarse, coarse_link, reach, fine, fine_link, sizes, gaps = [], [], [], [], [], [], []
+        coarse, reach, fine, sizes, counts = [], [], [], [], []
         self.covering = 0.0
         for k, part in enumerate(parts):
             f, cover = surface_samples(part, fine_spacing)
@@ -235,23 +324,13 @@ class PartSurfaces:
             for j in np.flatnonzero(links == links[k]):
                 if j != k:
                     f = f[solids[j].depth(f) <= 1e-6 * solids[j].radius]
-            if len(f) == 0:
-                continue
-            cells = Cells(f, coarse_spacing)
-            coarse.append(cells.coarse), reach.append(cells.reach), fine.append(cells.fine), sizes.append(np.diff(cells.start))
-            gaps.append(cells.gap)
-            coarse_link.append(np.full(len(cells.coarse), links[k])), fine_link.append(np.full(len(f), links[k]))
-        self.coarse, self.coarse_link = np.concatenate(coarse), np.concatenate(coarse_link)
-        self.reach, self.fine, self.fine_link = np.concatenate(reach), np.concatenate(fine), np.concatenate(fine_link)
-        self.gap = np.concatenate(gaps)
+            cells = Cells(f, coarse_spacing) if len(f) else None
+            counts.append(len(cells.coarse) if cells else 0)
+            if cells:
+                coarse.append(cells.coarse), reach.append(cells.reach), fine.append(cells.fine)
+                sizes.append(np.diff(cells.start))
+        self.part_start = np.r_[0, np.cumsum(counts)]
+        self.part_link = links
+        self.coarse, self.reach, self.fine = np.concatenate(coarse), np.concatenate(reach), np.concatenate(fine)
+        self.coarse_link = np.repeat(links, counts)
         self.start = np.r_[0, np.cumsum(np.concatenate(sizes))]  # fine of coarse i: start[i]:start[i+1]
-
-    def posed(self, poses: np.ndarray, which: str = "coarse", index=None, owner=None) -> np.ndarray:
-        """World coordinates of samples under link poses (B, L, 4, 4): all coarse samples of
-        every pose (B, Nc, 3), or the samples `index` of poses `owner` (K, 3)."""
-        points, link = (self.coarse, self.coarse_link) if which == "coarse" else (self.fine, self.fine_link)
-        if index is None:
-            pose = poses[:, link]
-            return np.einsum("bnij,nj->bni", pose[..., :3, :3], points) + pose[..., :3, 3]
-        pose = poses[owner, link[index]]
-        return np.einsum("kij,kj->ki", pose[:, :3, :3], points[index]) + pose[:, :3, 3]

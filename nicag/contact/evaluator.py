@@ -6,68 +6,84 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nicag.contact._solids import Cells, PartSurfaces, _ranges, count_inside_union, depth_in_solids, solid, surface_samples
+from nicag.contact._solids import (
+    Cells, PartSurfaces, Primitive, VoxelIndex, _ranges, _voxel_margin, count_inside_union, depth_in_solids, near_object, solid,
+    surface_samples)
 from nicag.contact.surface import _check_pitch, surface_of
 from nicag.errors import InputError
 
 DEFAULT_CONTACT_TOLERANCE = 0.002  # metres
-# Hand-surface samples: coarse ones bound the depth of their cell, fine ones (every surface
-# point within about 1 mm of one) are measured where a cell could hold the deepest point.
+# Surface samples of the hand's parts and of the object: the fine ones leave no surface
+# point farther than about 1 mm from a sample; coarse ones, one per 6 mm cube, bound the
+# depths of the fine ones around them so that only a few cells are measured finely.
 COARSE_SPACING = 0.006
 FINE_SPACING = 0.0012
-OBJECT_SAMPLES = 40_000  # fine object-surface samples tested inside the hand's parts, about
-CHUNK_POINTS = 1_000_000  # posed coarse samples handled at once
+MAX_OBJECT_SAMPLES = 1_000_000  # beyond this the object's lattice coarsens (its covering grows)
+CHUNK_POINTS = 200_000  # posed coarse samples handled at once
 
 
 def object_cells(surface) -> Cells:
-    """The object's vertices and a lattice on its triangles (about OBJECT_SAMPLES points) as
-    Cells, kept on the ClosedSurface so that every entry point uses the same samples;
-    `.covering` is their covering radius and `.tree` a cKDTree of the coarse points."""
+    """The object's vertices and a lattice on its triangles at FINE_SPACING as Cells, kept on
+    the ClosedSurface so that every entry point uses the same samples; `.covering` is their
+    covering radius and `.tree` a cKDTree of the coarse points."""
     cached = getattr(surface, "_depth_cells", None)
     if cached is None:
         from scipy.spatial import cKDTree
 
-        spacing = 1.5 * float(np.sqrt(surface.mesh.area / OBJECT_SAMPLES))  # the lattice steps spacing / 1.5
-        points, covering = surface_samples(surface.mesh, spacing)
-        cached = Cells(points, max(4 * spacing, 1e-3 * float(np.ptp(surface.bounds, axis=0).max())))
+        points, covering = surface_samples(surface.mesh, FINE_SPACING, MAX_OBJECT_SAMPLES)
+        cached = Cells(points, COARSE_SPACING)
         cached.covering, cached.tree = covering, cKDTree(cached.coarse)
         surface._depth_cells = cached
     return cached
 
 
-def overlap_depth(surface, parts: PartSurfaces, solids: list, solid_link: np.ndarray, poses: np.ndarray,
-                  n_links: int, per_link: bool) -> np.ndarray:
+def overlap_depth(surface, parts: PartSurfaces, solids: list, poses: np.ndarray, n_links: int,
+                  per_link: bool) -> np.ndarray:
     """(B,) or (B, L) metres: the deepest overlap of the posed hand and the object.
 
-    The larger of two depths: the hand's surface inside the object (distance to the
-    object's surface; `parts` samples the hand's surface) and the object's surface inside
-    a part of the hand (distance to that part's surface; the object's fixed samples).
-    poses (B, L, 4, 4): link poses; solids are meshed in their link's frame.
+    The larger of two depths: the object's surface inside a part of the hand (distance to
+    that part's surface, over the object's fixed samples) and the hand's surface inside the
+    object (distance to the object's surface, over `parts`' samples). poses (B, L, 4, 4):
+    link poses; solid k belongs to link parts.part_link[k] and is defined in its frame.
+    Parts whose bounding sphere is clear of the object are skipped by both.
     """
-    batch = len(poses)
+    batch, link = len(poses), parts.part_link
+    posed = poses[:, link]
+    rotations, translations = posed[..., :3, :3], posed[..., :3, 3]
+    near = near_object(surface, solids, rotations, translations)
     cells = object_cells(surface)
-    posed = poses[:, solid_link]
-    inside_hand = depth_in_solids(cells, cells.tree, solids, posed[..., :3, :3], posed[..., :3, 3])
-    per_solid_link = np.zeros((n_links, batch))
-    np.maximum.at(per_solid_link, solid_link, inside_hand.T)
-    floor = per_solid_link.T if per_link else per_solid_link.max(axis=0)
-    step = max(1, CHUNK_POINTS // len(parts.coarse))
-    out = []
-    for start in range(0, batch, step):
-        chunk = poses[start:start + step]
-        out.append(_hand_in_object(surface, parts, chunk, n_links, per_link, floor[start:start + step]))
-    return np.concatenate(out)
+    group_of = np.arange(batch)[:, None] * n_links + link[None] if per_link else np.repeat(
+        np.arange(batch)[:, None], len(solids), axis=1)
+    n_groups = batch * n_links if per_link else batch
+    depth = np.zeros(n_groups)
+    np.maximum.at(depth, group_of.ravel(),
+                  depth_in_solids(cells, cells.tree, solids, rotations, translations, near).ravel())
+    pairs = np.argwhere(near)
+    sizes = np.diff(parts.part_start)[pairs[:, 1]] if len(pairs) else np.zeros(0, dtype=np.intp)
+    first = 0
+    while first < len(pairs):  # chunks of about CHUNK_POINTS posed coarse samples
+        last = first + max(1, int(np.searchsorted(np.cumsum(sizes[first:]), CHUNK_POINTS)))
+        b, k = pairs[first:last, 0], pairs[first:last, 1]
+        depth = _hand_in_object(surface, parts, rotations[b, k], translations[b, k], k, group_of[b, k], depth)
+        first = last
+    return depth.reshape(batch, n_links) if per_link else depth
 
 
-def _hand_in_object(surface, parts, poses, n_links, per_link, floor) -> np.ndarray:
-    batch, n_coarse = len(poses), len(parts.coarse)
-    shape = (batch, n_links) if per_link else (batch,)
-    pose_of = np.repeat(np.arange(batch), n_coarse)
-    point = np.tile(np.arange(n_coarse), batch)
-    groups = pose_of * n_links + parts.coarse_link[point] if per_link else pose_of
-    floor = floor.ravel()
-    depth = surface.max_depth(parts.posed(poses).reshape(-1, 3), groups, len(floor), floor=floor)
-    return depth.reshape(shape)
+def _hand_in_object(surface, parts, rotation, translation, k, group, depth) -> np.ndarray:
+    """Raise `depth` (per group) to the deepest fine sample of parts k (posed by rotation,
+    translation; one row per part) inside the object: the coarse samples first, then the
+    fine samples of the cells whose bound could beat the depth found."""
+    coarse, which = _ranges(parts.part_start[k], parts.part_start[k + 1])
+    posed = np.einsum("kij,kj->ki", rotation[which], parts.coarse[coarse]) + translation[which]
+    depth, bound = surface.max_depth(posed, group[which], len(depth), bounds=True, floor=depth)
+    cell_bound = bound + parts.reach[coarse]
+    keep = np.flatnonzero(cell_bound > np.maximum(depth[group[which]], surface.tolerance))
+    if keep.size == 0:
+        return depth
+    fine, cell = _ranges(parts.start[coarse[keep]], parts.start[coarse[keep] + 1])
+    owner = which[keep][cell]
+    posed = np.einsum("kij,kj->ki", rotation[owner], parts.fine[fine]) + translation[owner]
+    return surface.max_depth(posed, group[owner], len(depth), floor=depth)
 
 
 @dataclass(frozen=True)
@@ -145,7 +161,6 @@ class ContactEvaluator:
 
     def __init__(self, hand, object_mesh, pitch: float = 0.005, voxels: str = "inside"):
         import torch
-        from scipy.spatial import cKDTree
 
         import nicag
         from nicag.geometry import geometry_mesh
@@ -155,8 +170,7 @@ class ContactEvaluator:
         self.pitch = _check_pitch(pitch)
         self.voxels = voxels
         self.voxel_centres = self.surface.voxel_centres(self.pitch, voxels)
-        self._voxel_tree = cKDTree(self.voxel_centres) if len(self.voxel_centres) else None
-        self._fine_voxels: dict = {}
+        self._voxels = {(self.pitch, voxels): VoxelIndex(self.voxel_centres, self.pitch)}
         self._kin = self.hand.kinematics(dtype=torch.float64)
         self.links = tuple(self.hand.spec.geometry_links)
         self._link_frame = [self._kin.link_names.index(link) for link in self.links]
@@ -165,10 +179,14 @@ class ContactEvaluator:
             for geometry in self.hand.urdf_info.geometry[link]:
                 mesh = geometry_mesh(geometry)
                 part_meshes.append(mesh)
-                self._solids.append(solid(mesh, f"{link} {geometry.kind}"))
+                exact = geometry.kind in ("box", "cylinder", "sphere")
+                self._solids.append(Primitive(geometry.kind, geometry.size, geometry.origin) if exact
+                                    else solid(mesh, f"{link} {geometry.kind}"))
                 self._solid_link.append(k)
                 self._shapes.append((k, *_fcl_shape(geometry)))
         self._solid_link = np.array(self._solid_link, dtype=np.intp)
+        # The hand's surface samples lie on the meshed parts, as for Hand.link_meshes, so that
+        # penetration_depth(hand.link_meshes(grasp), ...) samples the same points.
         self._parts = PartSurfaces(part_meshes, self._solid_link, COARSE_SPACING, FINE_SPACING)
         self._object_cells = object_cells(self.surface)
         self._object_bvh = _fcl_bvh(self.surface.mesh)
@@ -203,17 +221,15 @@ class ContactEvaluator:
         return poses[:, self._link_frame].numpy()
 
     # ---- metrics -------------------------------------------------------------------------
-    def _depths(self, flat, per_link: bool) -> np.ndarray:
-        poses = self._link_poses(flat)
-        return overlap_depth(self.surface, self._parts, self._solids, self._solid_link, poses, len(self.links),
-                             per_link)
+    def _depths(self, poses, per_link: bool) -> np.ndarray:
+        return overlap_depth(self.surface, self._parts, self._solids, poses, len(self.links), per_link)
 
     def penetration_depth(self, grasps) -> np.ndarray:
         """(...,) metres: per grasp, the deepest overlap of hand and object: the deepest
         point of the hand's surface inside the object, or of the object's surface inside a
         part of the hand, whichever is deeper; 0 when they do not overlap."""
         flat, batch = self._grasps(grasps)
-        return self._depths(flat, per_link=False).reshape(batch)
+        return self._depths(self._link_poses(flat), per_link=False).reshape(batch)
 
     def link_penetration_depth(self, grasps) -> np.ndarray:
         """(..., L) metres: the same per link (order `links`); the grasp's depth is their maximum."""
@@ -221,39 +237,35 @@ class ContactEvaluator:
         return self._link_depths(flat).reshape(batch + (len(self.links),))
 
     def _link_depths(self, flat) -> np.ndarray:
-        return self._depths(flat, per_link=True)
+        return self._depths(self._link_poses(flat), per_link=True)
+
+    def _volume(self, poses, pitch: float, voxels: str) -> np.ndarray:
+        key = (pitch, voxels)
+        if key not in self._voxels:  # built on the first call for each pitch
+            self._voxels[key] = VoxelIndex(self.surface.voxel_centres(pitch, voxels), pitch)
+        index = self._voxels[key]
+        if len(index.points) == 0:
+            return np.zeros(len(poses))
+        posed = poses[:, self._solid_link]  # parts are defined in their link frame
+        rotations, translations = posed[..., :3, :3], posed[..., :3, 3]
+        near = near_object(self.surface, self._solids, rotations, translations, _voxel_margin(pitch, voxels))
+        return count_inside_union(index, self._solids, rotations, translations, near) * pitch**3
 
     def penetration_volume(self, grasps) -> np.ndarray:
         """(...,) cubic metres: object voxel centres inside any part of the hand, times pitch^3."""
         flat, batch = self._grasps(grasps)
-        if self._voxel_tree is None:
-            return np.zeros(batch)
-        poses = self._link_poses(flat)[:, self._solid_link]  # parts are meshed in their link frame
-        rotations, translations = poses[..., :3, :3], poses[..., :3, 3]
-        counts = count_inside_union(self.voxel_centres, self._voxel_tree, self._solids, rotations, translations)
-        return (counts * self.pitch**3).reshape(batch)
+        return self._volume(self._link_poses(flat), self.pitch, self.voxels).reshape(batch)
 
     def overlap(self, grasps, pitch: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
         """(depth (...,) m, volume (...,) m^3): the penetration depth, and the volume of the
-        hand-object intersection measured on the object's voxel centres at `pitch` (fine
-        enough that a 4 mm plate pierced by fingers keeps its volume; the lattice is built on
-        the first call for each pitch)."""
+        hand-object intersection: the object's lattice points at `pitch` inside any part of
+        the hand, times pitch^3 (at 2 mm a 4 mm plate pierced by fingers keeps its volume).
+        One posing of the hand serves both."""
         flat, batch = self._grasps(grasps)
         pitch = _check_pitch(pitch)
-        if pitch not in self._fine_voxels:
-            from scipy.spatial import cKDTree
-
-            centres = self.surface.voxel_centres(pitch, "inside")
-            self._fine_voxels[pitch] = (centres, cKDTree(centres) if len(centres) else None)
-        centres, tree = self._fine_voxels[pitch]
         poses = self._link_poses(flat)
-        depth = overlap_depth(self.surface, self._parts, self._solids, self._solid_link, poses, len(self.links),
-                              False)
-        if tree is None:
-            return depth.reshape(batch), np.zeros(batch)
-        posed = poses[:, self._solid_link]
-        counts = count_inside_union(centres, tree, self._solids, posed[..., :3, :3], posed[..., :3, 3])
-        return depth.reshape(batch), (counts * pitch**3).reshape(batch)
+        depth = self._depths(poses, per_link=False)
+        return depth.reshape(batch), self._volume(poses, pitch, "inside").reshape(batch)
 
     # ---- FCL distances and contacts ----------------------------------------------------
     def _signed_distances(self, flat) -> tuple[np.ndarray, np.ndarray]:

@@ -248,35 +248,29 @@ class ClosedSurface:
             side[near] = np.where(self._exact(points[near], upper[near]) < -self.tolerance, -1, 1)
         return side < 0
 
-    def max_depth(self, points, groups=None, n_groups: int | None = None, bounds: bool = False, floor=None,
-                  limit=None):
+    def max_depth(self, points, groups=None, n_groups: int | None = None, bounds: bool = False, floor=None):
         """Per group, the largest distance to the surface among its points inside the mesh
         (0 for a group with none deeper than `tolerance`). `groups` (N,) ints in
-        [0, n_groups); default one group. bounds=True also returns (N,) an upper bound on
-        each point's depth (minus its signed distance), <= 0 for points known to be outside.
-        floor: (n_groups,) depths already known to be reached; points that cannot exceed
-        their group's floor are not measured (the result is then the larger of the two).
-        limit: (N,) known upper bounds on the points' depths, which spare loose bounds the
-        tightening search.
+        [0, n_groups); default one group. floor: (n_groups,) depths already reached
+        elsewhere; points that cannot exceed their group's floor are not measured (the
+        result is then the larger of the two). bounds=True also returns (N,) an upper bound
+        on each point's depth (minus its signed distance), <= 0 for points known to be
+        outside.
         """
         points = self._points(points)
         groups = np.zeros(len(points), dtype=np.intp) if groups is None else np.asarray(groups, dtype=np.intp)
         n_groups = (int(groups.max()) + 1 if len(groups) else 1) if n_groups is None else n_groups
         depth = np.zeros(n_groups) if floor is None else np.maximum(np.asarray(floor, dtype=np.float64), 0.0)
         side, lower, upper, loose = self._classify(points)
-        if limit is not None:
-            limit = np.asarray(limit, dtype=np.float64)
-            better = (side < 0) & (limit < upper)
-            upper[better] = limit[better]
-            loose &= ~better
-            side[limit <= self.tolerance] = 1  # known outside, or too shallow to count
         if bounds:  # the coarse bounds of deep points are worth tightening once
             tighten = np.flatnonzero((side < 0) & loose)
             if tighten.size:
                 upper[tighten] = self._nearest_sample(points[tighten], upper[tighten] + self.covering_radius)
                 loose[tighten] = False
-        near = np.flatnonzero(side == 0)
         bound = np.where(side > 0, -lower, upper) if bounds else None
+        # A point near the surface is no deeper than `upper`: measure it only if that could
+        # beat its group's floor.
+        near = np.flatnonzero((side == 0) & (upper > depth[groups]))
         if near.size:
             near_depth = -self._exact(points[near], upper[near])
             inside = near_depth > self.tolerance
