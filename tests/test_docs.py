@@ -17,18 +17,34 @@ TUTORIALS = sorted(DOCS.glob("tutorials/*.md"))
 RUNNABLE_PAGES = TUTORIALS + [p for p in sorted(DOCS.glob("*.md")) if "<!-- runs in the tests -->" in p.read_text()]
 
 
-def python_blocks(path: Path) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+def code_blocks(path: Path) -> list[tuple[str, str]]:
+    """(language, code) of the python and bash blocks, in page order."""
+    return re.findall(r"```(python|bash)\n(.*?)```", path.read_text(), flags=re.S)
+
+
+def run_shell(block: str, cwd: Path, name: str) -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    done = subprocess.run(["bash", "-e", "-c", block], cwd=cwd, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, f"{name} failed:\n{block}\n{done.stdout}\n{done.stderr}"
 
 
 @pytest.mark.parametrize("page", RUNNABLE_PAGES, ids=lambda p: p.name)
 def test_tutorial_code_runs(page, tmp_path, monkeypatch):
+    """A tutorial runs top to bottom as written, its shell commands too; other pages run
+    their python blocks."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
     namespace: dict = {"__name__": "__tutorial__"}
-    blocks = python_blocks(page)
-    assert blocks, f"{page.name} has no python code"
-    for k, block in enumerate(blocks):
+    blocks = [(lang, code) for lang, code in code_blocks(page) if lang == "python" or page in TUTORIALS]
+    assert any(lang == "python" for lang, _ in blocks), f"{page.name} has no python code"
+    for k, (lang, block) in enumerate(blocks):
+        if lang == "bash":
+            run_shell(block, tmp_path, f"{page.name}[block {k}]")
+            continue
         try:
             exec(compile(block, f"{page.name}[block {k}]", "exec"), namespace)
         finally:
