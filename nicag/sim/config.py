@@ -62,7 +62,9 @@ class SimConfig:
     approach_time: float = 0.15
     close_time: float = 0.15  # joint targets ramp from the pre-grasp to the grasp over this time
     squeeze: float = 0.1  # targets driven past the grasp by this fraction of each joint's range
-    settle_time: float = 0.3  # longest wait for the closed hand (and later the lifted object) to settle
+    # longest wait for the closed hand to settle: a finger closing its whole range moves at
+    # effort / damping (2.3 rad/s for the DLR hand), so a shorter cap stops fingers mid-way
+    settle_time: float = 1.0
     settle_speed: float = 0.05  # rad/s (m/s) of the hand joints, and m/s of the object: settled below this
     # gravity directions (unit vectors in the object frame), each tried in turn from the same
     # closed, settled state; a grasp succeeds only when it holds in every one
