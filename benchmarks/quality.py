@@ -4,7 +4,8 @@ measured for penetration, on seen objects
 (the dataset's, household) and unseen ones (adversarial), side by side with the dataset's
 own grasps and with random wrist poses around each object.
 
-    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20] [--oversample K] [--render DIR]
+    python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20] [--oversample K] [--test headline|paper]
+                                 [--render DIR]
 
 DATA is a dataset folder (`nicag data make`), RUN a run folder of `nicag train` on it.
 With --render, the generated grasps of the first few seen and unseen objects are drawn
@@ -64,6 +65,8 @@ def main() -> None:
     parser.add_argument("--temperature", type=float, default=1.0, help="prior scale when generating")
     parser.add_argument("--oversample", type=int, default=DEFAULT_OVERSAMPLE,
                         help=f"codes drawn per generated grasp, the most self-consistent kept (default {DEFAULT_OVERSAMPLE})")
+    parser.add_argument("--test", default="headline", choices=("headline", "paper"),
+                        help="the success test of the SR column (default headline; paper SR is always beside it)")
     parser.add_argument("--render", metavar="DIR", help="draw simulated generated grasps into this folder")
     parser.add_argument("--render-objects", type=int, default=3, help="objects per split to draw")
     parser.add_argument("--render-grasps", type=int, default=8, help="grasps per object to draw")
@@ -73,13 +76,15 @@ def main() -> None:
     from nicag.objects import load_object_set
 
     start = time.perf_counter()
-    from nicag.sim import check_same_success_test
+    from nicag.sim import with_rules
 
     dataset = open_dataset(args.data)
-    sim_config = dataset.sim_config()
-    # the dataset's own grasps are scored beside the model's: both under the test the data passed
-    check_same_success_test(dataset.success_test(), sim_config.success_test(), f"dataset {args.data}",
-                            "this evaluation")
+    # every row is judged here by one test, the dataset's scene with the chosen test's rules
+    sim_config = with_rules(dataset.sim_config(), args.test)
+    made = (dataset.success_test() or {}).get("preset", "an unrecorded test")
+    if made != args.test:
+        print(f"note: the dataset's grasps passed {made!r} when they were made; every row here is judged by "
+              f"{args.test!r}")
     model = load_checkpoint(args.run)
     hand = model.hand
     experiences = [dataset.experience(name) for name in dataset.order]
@@ -92,10 +97,10 @@ def main() -> None:
     }
     print(f"model {args.run} on {len(seen)} seen (dataset) and {len(unseen)} unseen (adversarial) objects, "
           f"{args.n} grasps each")
-    print(f"SR: the headline success test ({sim_config.label()}): held in "
+    print(f"SR: the success test {sim_config.label()!r}: held in "
           f"{len(sim_config.gravity_directions)} gravity directions through the shake by "
-          f"{sim_config.min_fingers} fingers, initial overlap under {1000 * sim_config.max_initial_depth:g} mm and "
-          f"{1e6 * sim_config.max_initial_volume:g} cm^3 on the real meshes")
+          f"{sim_config.min_fingers} fingers" + (f", initial overlap under {1000 * sim_config.max_initial_depth:g} mm and "
+          f"{1e6 * sim_config.max_initial_volume:g} cm^3 on the real meshes" if sim_config.needs_overlap else ""))
     print("paper SR: the paper's protocol read literally (gravity along -z only, any contact, no overlap check)")
     print(f"{'objects':<8}{'grasps':<22}{'SR %':>8}{'paper SR %':>12}{'dirs held':>11}{'depth cm':>10}"
           f"{'volume cm3':>12}{'spread cm':>11}")

@@ -13,7 +13,7 @@ import torch
 import sim_poses as poses
 from nicag.errors import InputError
 from nicag.sim import (DROPPED, INITIAL_PENETRATION, SIM_PRESETS, SLIPPED, TOO_FEW_FINGERS, GraspSimulator,
-                       SimConfig, check_same_success_test, paper_reading)
+                       SimConfig, check_same_success_test, paper_reading, with_rules)
 
 HEADLINE = SimConfig(object_mass=poses.CUBE_MASS)
 PAPER = paper_reading(HEADLINE)
@@ -128,6 +128,8 @@ def test_presets_and_their_labels():
     assert paper_reading(SimConfig(friction=0.3)) == paper.replace(friction=0.3)
     with pytest.raises(InputError, match="unknown success-test preset 'lenient'"):
         SimConfig.preset("lenient")
+    # and back: the headline's rules put into a paper config with its own scene
+    assert with_rules(paper.replace(friction=0.3), "headline") == SimConfig(friction=0.3)
 
 
 def test_figures_from_different_success_tests_are_refused():

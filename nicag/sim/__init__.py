@@ -32,6 +32,7 @@ _LAZY = {
     "SUCCESS_TEST_VERSION": "nicag.sim.config",
     "check_same_success_test": "nicag.sim.config",
     "paper_reading": "nicag.sim.config",
+    "with_rules": "nicag.sim.config",
     "GraspSimulator": "nicag.sim.simulator",
     "GraspScene": "nicag.sim.scene",
     "build_scene": "nicag.sim.scene",

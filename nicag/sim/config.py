@@ -207,13 +207,19 @@ def _describe(test: dict | None) -> str:
     return f"{test.get('preset')!r} v{test.get('version')}" + (f" ({changes})" if changes else "")
 
 
-def paper_reading(config: SimConfig) -> SimConfig:
-    """`config` with the paper preset's protocol rules in place of its own, its scene
-    (friction, mass, timestep...) kept: the lenient figure reported beside the headline."""
-    headline, paper = SIM_PRESETS["headline"], SIM_PRESETS["paper"]
-    rules = {f.name: getattr(paper, f.name) for f in dataclasses.fields(SimConfig)
-             if getattr(paper, f.name) != getattr(headline, f.name)}
+def with_rules(config: SimConfig, preset: str) -> SimConfig:
+    """`config` with the protocol rules of a preset (the fields in which the presets
+    differ) in place of its own, its scene (friction, mass, timestep...) kept."""
+    target = SimConfig.preset(preset)
+    rules = {f.name: getattr(target, f.name) for f in dataclasses.fields(SimConfig)
+             if len({getattr(p, f.name) for p in SIM_PRESETS.values()}) > 1}
     return config.replace(**rules)
+
+
+def paper_reading(config: SimConfig) -> SimConfig:
+    """`config` judged by the paper preset's rules, its scene kept: the lenient figure
+    reported beside the headline."""
+    return with_rules(config, "paper")
 
 
 SIM_PRESETS = {
