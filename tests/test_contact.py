@@ -19,6 +19,11 @@ from nicag.rotations import random_quaternions
 # Offsets that keep faces off the voxel lattice (multiples of the pitch), so no voxel
 # centre lies exactly on a face and counts are exact.
 OFF = np.array([0.0011, 0.0013, 0.0017])
+# The overlap depth is the maximum over fixed surface samples: at most their covering
+# radius (about 1.3 mm) below the exact maximum over the surfaces.
+COVERING = 0.0013
+# The meshed parts (24-side prisms, 320-face spheres) lie within 0.2 mm of the exact ones.
+MESHING = 0.0002
 
 
 def box(extents, centre=(0, 0, 0)):
@@ -76,7 +81,7 @@ def test_sphere_into_box_matches_cap():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
     sphere.apply_translation(centre)
     cap = np.pi * push**2 * (3 * radius - push) / 3
-    assert penetration_depth(sphere, target) == pytest.approx(push, rel=0.05)
+    assert penetration_depth(sphere, target) == pytest.approx(push, abs=1e-6)  # the pole is a vertex
     assert penetration_volume(sphere, target, pitch=pitch) == pytest.approx(cap, rel=0.05)
     # exact points on the sphere, its pole among them: the depth is exact
     directions = np.random.default_rng(0).normal(size=(2000, 3))
@@ -114,7 +119,7 @@ def test_non_convex_hand_part(ring):
     depth = (np.array([0.06, 0.06, 0.04]) - np.abs(ring.vertices)).min(axis=1).max()
     assert penetration_depth(np.asarray(ring.vertices), target) == pytest.approx(depth, rel=1e-9)
     # the whole surface: the inner wall at the box's mid-plane is 4 cm from the lids
-    assert penetration_depth(ring, target) == pytest.approx(0.04, abs=0.002)
+    assert 0.04 - COVERING <= penetration_depth(ring, target) <= 0.04
 
 
 def test_trimesh_voxels_are_the_filled_grid():
@@ -206,7 +211,12 @@ def test_hand_inside_big_box(hand):
     kin = hand.kinematics(dtype=torch.float64)
     points = kin.surface_points(grasps).numpy() - OFF
     expected = (half - np.abs(points)).min(axis=2).max(axis=1)  # distance to the nearest face
-    assert (np.abs(depth - expected) < 0.006).all()  # a different sample of the same surface
+    # 1520 random points of the same surface: none deeper than the lattice's maximum by
+    # more than its covering radius (here the lattice is the deeper, by up to 3.5 mm)
+    assert (depth >= expected - COVERING).all() and (depth < half).all()
+    for k in range(len(grasps)):
+        vertices = np.vstack([m.vertices for m in hand.link_meshes(grasps[k]).values()]) - OFF
+        assert depth[k] >= (half - np.abs(vertices)).min(axis=1).max() - 1e-12  # vertices are samples
     assert (depth > 0.25).all()
     assert (evaluator.penetration_volume(grasps) > 0).all()
     contacts = evaluator.contacts(grasps)
@@ -225,8 +235,8 @@ def test_batch_equals_one_by_one(dlr, evaluator, cylinder):
         assert evaluator.penetration_depth(one) == depth[k]
         assert evaluator.penetration_volume(one) == volume[k]
         assert np.array_equal(evaluator.distance(one), distance[k])
-        # the same definition on samples of the posed meshes: equal to the sample spacing
-        assert penetration_depth(dlr.link_meshes(one), cylinder) == pytest.approx(depth[k], abs=0.005)
+        # the same samples on the posed meshes; only the meshing of the parts differs
+        assert penetration_depth(dlr.link_meshes(one), cylinder) == pytest.approx(depth[k], abs=MESHING)
         assert penetration_volume(dlr.mesh(one), cylinder) == pytest.approx(volume[k], abs=1e-15)
         assert penetration_volume(dlr.link_meshes(one), cylinder) == pytest.approx(volume[k], abs=1e-15)
     link_depth = evaluator.link_penetration_depth(grasps)
@@ -235,25 +245,53 @@ def test_batch_equals_one_by_one(dlr, evaluator, cylinder):
     assert np.array_equal(evaluator.penetration_depth(batched), depth.reshape(2, 3))
 
 
+def reference_overlap_depth(link_meshes: dict, target, spacing: float = 0.001, seed: int = 0) -> float:
+    """The deepest overlap from trimesh alone: dense even samples of each link's surface
+    (dropping those inside another part of the same link) inside the object by
+    `contains`, measured with `proximity.closest_point`; and dense samples of the object's
+    surface inside a part, measured with `proximity.signed_distance` to that part. About
+    one sample per `spacing` squared of surface."""
+
+    def samples(mesh):
+        count = int(np.ceil(mesh.area / spacing**2))
+        return np.vstack([mesh.vertices, trimesh.sample.sample_surface_even(mesh, count, seed=seed)[0]])
+
+    deepest = 0.0
+    for mesh in link_meshes.values():
+        parts = mesh.split(only_watertight=False)
+        for k, part in enumerate(parts):
+            points = samples(part)
+            for j, other in enumerate(parts):
+                if j != k:
+                    points = points[trimesh.proximity.signed_distance(other, points) <= 1e-9]
+            points = points[target.contains(points)] if len(points) else points
+            if len(points):
+                deepest = max(deepest, float(trimesh.proximity.closest_point(target, points)[1].max()))
+    object_points = samples(target)
+    for mesh in link_meshes.values():
+        for part in mesh.split(only_watertight=False):
+            lo, hi = part.bounds
+            near = object_points[((object_points >= lo) & (object_points <= hi)).all(axis=1)]
+            if len(near):
+                deepest = max(deepest, float(trimesh.proximity.signed_distance(part, near).max()))
+    return deepest
+
+
 def test_hand_against_trimesh_reference(dlr, evaluator, cylinder):
     grasps = random_grasps(dlr, 3, centre=(0.0, -0.03, -0.05), spread=0.03, seed=4)
     depth = evaluator.penetration_depth(grasps)
     volume = evaluator.penetration_volume(grasps)
-    hand_depth = np.zeros(len(grasps))
     centres = cylinder.voxelized(0.005).fill().points
     centres = centres[cylinder.contains(centres)]
-    kin = dlr.kinematics(dtype=torch.float64)
     for k in range(len(grasps)):
-        points = kin.surface_points(grasps[k]).numpy()
-        inside = points[cylinder.contains(points)]
-        hand_depth[k] = trimesh.proximity.closest_point(cylinder, inside)[1].max() if len(inside) else 0.0
+        # both sample the same surfaces, each at most about its spacing below the truth
+        reference = reference_overlap_depth(dlr.link_meshes(grasps[k]), cylinder)
+        assert depth[k] == pytest.approx(reference, abs=COVERING + MESHING)
         parts = dlr.mesh(grasps[k]).split(only_watertight=False)
         hit = np.zeros(len(centres), dtype=bool)
         for part in parts:
             hit |= part.contains(centres)
         assert volume[k] == pytest.approx(hit.sum() * 0.005**3, rel=0.05, abs=1e-12)
-    # the overlap is at least as deep as the hand's sampled surface reaches, to the spacing
-    assert (depth >= hand_depth - 0.005).all()
 
 
 def test_contacts_distance_and_tolerance(dlr):
@@ -340,7 +378,7 @@ def test_palm_box_deep_in_cube_is_found():
     palm = box((0.112, 0.103, 0.055), OFF + [0, 0, 0.0275])
     assert not cube.contains(palm.vertices).any()
     assert penetration_depth(np.asarray(palm.vertices), cube) == 0.0  # the vertex meaning
-    assert penetration_depth(palm, cube) == pytest.approx(0.030, abs=0.002)
+    assert 0.030 - COVERING <= penetration_depth(palm, cube) <= 0.030 + 1e-9
     assert penetration_depth([palm], cube) == penetration_depth({"palm": palm}, cube)
 
 
@@ -355,8 +393,8 @@ def test_dlr_palm_deep_in_cube(dlr):
     cube = box((0.06, 0.06, 0.06), face - normal * 0.03 + normal * 0.03)  # cube centred on the face
     evaluator = ContactEvaluator(dlr, cube, pitch=0.005)
     depth = float(evaluator.penetration_depth(grasp))
-    assert depth == pytest.approx(penetration_depth(dlr.link_meshes(grasp), cube), abs=0.005)
-    assert depth > 0.025
+    assert depth == pytest.approx(penetration_depth(dlr.link_meshes(grasp), cube), abs=MESHING)
+    assert 0.03 - COVERING <= depth <= 0.03 + 1e-9  # the palm face is 3 cm deep
 
 
 def test_pierced_plate_has_its_volume():
@@ -365,7 +403,7 @@ def test_pierced_plate_has_its_volume():
     # the finger's surface is 2 mm deep in the plate; the plate's surface 8 mm in the finger
     sides = trimesh.sample.sample_surface_even(finger, 20000, seed=0)[0]
     assert penetration_depth(sides, plate) == pytest.approx(0.002, abs=2e-4)
-    assert penetration_depth(finger, plate) == pytest.approx(0.008, abs=0.001)
+    assert 0.008 - COVERING <= penetration_depth(finger, plate) <= 0.008 + 1e-9
     volume = penetration_volume(finger, plate, pitch=0.002)
     assert volume == pytest.approx(0.016 * 0.016 * 0.004, rel=0.15)
 
@@ -379,6 +417,9 @@ def test_overlap_of_fingers_through_plate(dlr):
     depth, volume = evaluator.overlap(grasp)
     assert depth == evaluator.penetration_depth(grasp) and depth > 0.0015
     assert volume > 1e-7  # cm^3 scale: the fingers' cross-sections times 4 mm
+    meshes = dlr.link_meshes(grasp)
+    assert depth == pytest.approx(penetration_depth(meshes, plate), abs=MESHING)
+    assert volume == pytest.approx(penetration_volume(meshes, plate, pitch=0.002), rel=0.02)
     far = nicag.Grasp(torch.tensor([1.0, 0, 0], dtype=torch.float64), grasp.q, grasp.theta)
     assert evaluator.overlap(far) == (0.0, 0.0)
 
@@ -388,3 +429,26 @@ def test_clear_parts_give_zero():
     parts = [box((0.02, 0.02, 0.02), OFF + [0.05, 0, 0]), box((0.02, 0.02, 0.02), OFF + [0, 0.06, 0])]
     assert penetration_depth(parts, cube) == 0.0
     assert penetration_volume(parts, cube, pitch=0.002) == 0.0
+
+
+def test_exact_primitives_match_fine_meshes():
+    from nicag.contact._solids import Primitive
+    from nicag.contact.surface import ClosedSurface
+
+    rng = np.random.default_rng(6)
+    origin = trimesh.transformations.random_rotation_matrix(rng.random(3))
+    origin[:3, 3] = [0.01, -0.02, 0.005]
+    shapes = {
+        "box": ((0.03, 0.02, 0.05), trimesh.creation.box(extents=(0.03, 0.02, 0.05))),
+        "cylinder": ((0.01, 0.04), trimesh.creation.cylinder(radius=0.01, height=0.04, sections=720)),
+        "sphere": ((0.012,), trimesh.creation.icosphere(subdivisions=6, radius=0.012)),
+    }
+    for kind, (size, mesh) in shapes.items():
+        mesh = mesh.copy()
+        mesh.apply_transform(origin)
+        part = Primitive(kind, size, origin)
+        points = origin[:3, 3] + rng.uniform(-0.04, 0.04, (800, 3))
+        fine = -ClosedSurface(mesh, kind).signed_distance(points)
+        assert np.abs(part.depth(points) - fine).max() < 2e-6  # the fine mesh's own error
+        assert np.array_equal(part.contains(points), fine > 0)
+        assert (np.linalg.norm(points - part.centre, axis=1)[part.contains(points)] <= part.radius).all()
