@@ -2,9 +2,10 @@
 
 penetration_depth: the deepest overlap of hand and object, the larger of the deepest
 hand-surface point inside the object and the deepest object-surface point inside a part
-of the hand (0 if they do not overlap; for an (N, 3) array of points, the first term only). penetration_volume: the object
-voxelized at `pitch`; the voxels whose centres are inside the hand, times pitch^3. Both
-need a closed (watertight) object mesh; an open one is refused with InputError.
+of the hand (0 if they do not overlap; for an (N, 3) array of points, the first term
+only). penetration_volume: the object voxelized at `pitch`; the voxels whose centres are
+inside the hand, times pitch^3. Both need a closed (watertight) object mesh; an open one
+is refused with InputError.
 
 For many grasps of one object use ContactEvaluator, which also gives FCL distances and
 contacts per link. Meshes are trimesh.Trimesh, or objects with a `.mesh` Trimesh.

@@ -91,8 +91,8 @@ class Contacts:
     """Per grasp and link: signed distance to the object and whether the link penetrates it.
 
     distance (..., L) metres: the FCL distance when the link is clear of the object,
-    minus the link's penetration depth when some of its surface points are inside, and 0
-    when FCL finds the link intersecting the surface with none of its points inside.
+    minus the link's penetration depth (the deepest overlap of its parts) when that is
+    positive, and 0 when FCL finds the link crossing the surface with a depth of 0.
     """
 
     links: tuple[str, ...]
@@ -152,11 +152,11 @@ class ContactEvaluator:
     object with a `.mesh`. pitch: voxel size (m) of penetration_volume. voxels: "inside"
     (lattice points inside the object) or "trimesh" (`mesh.voxelized(pitch).fill()`).
 
-    The depth is the deepest overlap of the two solids (see `overlap_depth`): the hand's
-    surface is sampled per collision part, in its link's frame, and the object's surface by
-    its vertices and a fixed lattice, once here. The volume uses the link meshes of
-    `Hand.link_meshes`, each part tested on its own, so a voxel inside two overlapping parts
-    counts once.
+    The depth is the deepest overlap of the two solids (see `overlap_depth`). The hand's
+    boxes, cylinders and spheres are exact solids for inside tests and distances (mesh
+    geometry goes through ClosedSurface); the hand's surface samples lie on the meshed
+    parts of `Hand.link_meshes`, in each link's frame, and the object's surface samples
+    are kept with its ClosedSurface. A voxel inside two overlapping parts counts once.
     """
 
     def __init__(self, hand, object_mesh, pitch: float = 0.005, voxels: str = "inside"):
