@@ -1,6 +1,7 @@
 """Optimization synthesis: the energy is finite and differentiable, annealing lowers it, a
-seed gives the same grasps, the grasps found on a small cylinder hold under the default
-success test, bad config values are refused by name, and `data make` picks it by name."""
+seed gives the same grasps, the grasps found on a small cylinder (and those refined from
+them) hold under the default success test, bad config values are refused by name, and
+`data make` picks it by name."""
 
 from __future__ import annotations
 
@@ -79,11 +80,28 @@ def test_found_grasps_hold_under_the_default_success_test(dlr, cylinder, found):
     assert (found.metrics["penetration_depth"] < OptimizeConfig().max_penetration_depth).all()
 
 
+def test_local_refinement_starts_near_found_grasps_and_they_hold(dlr, cylinder):
+    optimizer = GraspOptimizer(dlr, FAST | {"local_fraction": 1.0})
+    result = optimizer.synthesize(cylinder, 6, seed=5, progress=False)
+    refined = result.metrics["refined"].astype(bool)
+    assert len(result) == 6 and refined.any() and not refined.all()  # the first batch has no parent
+    assert all(r.success for r in GraspSimulator(dlr, cylinder, SimConfig()).evaluate(result.grasps[refined]))
+    # local poses are their parents turned about the object's centre and moved a little: the
+    # wrist's distance from the centre changes by millimetres
+    t, r6, free, contacts = optimizer.initial_poses(cylinder, 4, torch.Generator().manual_seed(0))
+    parents = [(t[k], r6[k], free[k], contacts[k]) for k in range(4)]
+    lt, _, lfree, lcontacts = optimizer.local_poses(parents, 32, torch.Generator().manual_seed(1))
+    nearest = (lt.norm(dim=-1)[:, None] - t.norm(dim=-1)[None]).abs().min(-1).values
+    assert (nearest < 0.02).all() and (lfree - lfree.clamp(free.min(), free.max())).abs().max() < 0.3
+    assert all(any(torch.equal(c, p) for p in contacts) for c in lcontacts)
+
+
 @pytest.mark.parametrize("changes, field", [
     ({"batch_size": 0}, "batch_size"), ({"steps": 1.5}, "steps"), ({"w_pen": -1.0}, "w_pen"),
     ({"field_pitch": 0.0}, "field_pitch"), ({"standoff": (0.02, 0.0)}, "standoff"),
     ({"temperature": (0.1, 1.0)}, "temperature"), ({"preshape": (0.0, 2.0)}, "preshape"),
-    ({"sim": {"no_such_field": 1}}, "SimConfig"),
+    ({"sim": {"no_such_field": 1}}, "SimConfig"), ({"local_fraction": 1.5}, "local_fraction"),
+    ({"local_step": 0.0}, "local_step"), ({"perturb_rotation": -0.1}, "perturb_rotation"),
 ])
 def test_bad_config_values_are_refused_by_name(changes, field):
     with pytest.raises(InputError, match=field):

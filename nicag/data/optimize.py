@@ -20,6 +20,12 @@ One batch of candidates is made in four steps:
    penetrates the object less than `max_penetration_depth` (nicag.contact), it succeeds
    in simulation and `min_fingers` fingers touch the object at the end.
 
+Once grasps exist, a share `local_fraction` of every batch starts from a grasp already
+found instead (a found pose turned by up to `perturb_rotation` about the object's centre,
+moved by `perturb_translation`, its joints by `perturb_joints`, its contacts kept) and is
+annealed only `local_steps` steps at `local_step` of the step sizes, at the final
+temperature: near a grasp that holds, most poses hold too, for a tenth of the annealing.
+
 Batches go on until `n_grasps` grasps are kept, `max_attempts` poses are spent, or from
 `give_up_after` poses on the grasps still required are out of reach even at
 `reach_optimism` times the acceptance so far. Every random draw comes from the seed (one
@@ -42,10 +48,10 @@ from nicag.data.synthesis import SynthesisResult, _grasps, _jsonable, _metrics, 
 from nicag.errors import InputError
 
 _COUNTS = ("batch_size", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
-           "field_samples")
-_NON_NEGATIVE = ("aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
-                 "noise", "max_pad_distance", "max_field_depth", "max_self_penetration", "max_penetration_depth")
-_POSITIVE = ("step_translation", "step_rotation", "step_joints", "final_step", "rms_decay", "field_pitch",
+           "field_samples", "local_steps")
+_NON_NEGATIVE = ("local_fraction", "aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
+                 "noise", "perturb_translation", "perturb_rotation", "perturb_joints", "max_pad_distance", "max_field_depth", "max_self_penetration", "max_penetration_depth")
+_POSITIVE = ("local_step", "step_translation", "step_rotation", "step_joints", "final_step", "rms_decay", "field_pitch",
              "field_margin", "penetration_pitch")
 
 
@@ -82,6 +88,13 @@ class OptimizeConfig:
     temperature: tuple = (1.0, 0.01)  # Metropolis temperature at the start and the end
     noise: float = 0.3  # proposal noise, as a share of the step
     rms_decay: float = 0.95
+    # local refinement of grasps already found
+    local_fraction: float = 0.5  # share of a batch started from found grasps, once there are any
+    local_steps: int = 40  # annealing steps of those poses
+    local_step: float = 0.3  # their step sizes, as a share of the steps above
+    perturb_translation: float = 0.004  # std of the wrist's shift (m)
+    perturb_rotation: float = 0.15  # std of the turn about the object's centre (rad)
+    perturb_joints: float = 0.05  # std of each free joint's change (rad)
     # rejection and budget
     max_pad_distance: float = 0.005
     max_field_depth: float = 0.004
@@ -110,6 +123,8 @@ class OptimizeConfig:
             if value < 0 or (name in _POSITIVE and value == 0):
                 raise InputError(f"OptimizeConfig.{name} must be {'positive' if name in _POSITIVE else 'non-negative'}"
                                  f", got {value!r}")
+        if not 0 <= self.local_fraction <= 1:
+            raise InputError(f"OptimizeConfig.local_fraction must be in [0, 1], got {self.local_fraction!r}")
         if not self.final_step <= 1 or not self.rms_decay < 1:
             raise InputError("OptimizeConfig.final_step must be in (0, 1] and rms_decay in (0, 1)")
         for name in ("standoff", "preshape", "temperature"):
@@ -250,21 +265,51 @@ class GraspOptimizer:
         contacts = torch.cat([torch.full((batch, 1), self._anchor, dtype=torch.long), others], dim=-1)
         return t, matrix_to_rot6d(rotation), theta, contacts
 
-    def optimize(self, energy, obj, batch: int, generator) -> dict:
-        """One annealed batch: {t, r6, free, contacts, energy, terms} (float64 tensors)."""
+    def local_poses(self, found: list, batch: int, generator) -> tuple:
+        """(t, r6, free, contacts) of `batch` poses near found ones: found is a list of
+        (t (3,), r6 (6,), free (F,), contacts (C,)) tensors; parents drawn uniformly."""
+        import torch
+
+        from nicag.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+
+        c = self.config
+        dtype = torch.float64
+        parent = torch.randint(len(found), (batch,), generator=generator)
+        t, r6, free, contacts = (torch.stack([found[int(k)][i] for k in parent]) for i in range(4))
+        axis = torch.randn(batch, 3, generator=generator, dtype=dtype)
+        axis = axis / axis.norm(dim=-1, keepdim=True)
+        angle = torch.randn(batch, generator=generator, dtype=dtype) * c.perturb_rotation
+        turn = axis_angle_to_matrix(axis, angle)
+        # turned about the object's centre: the hand keeps its hold, at another place on the object
+        t = (turn @ t[..., None]).squeeze(-1) + torch.randn(batch, 3, generator=generator, dtype=dtype) * \
+            c.perturb_translation
+        r6 = matrix_to_rot6d(turn @ rot6d_to_matrix(r6))
+        free = free + torch.randn(free.shape, generator=generator, dtype=dtype) * c.perturb_joints
+        return t, r6, free, contacts
+
+    def optimize(self, energy, obj, batch: int, generator, start: tuple | None = None) -> dict:
+        """One annealed batch: {t, r6, free, contacts, energy, terms} (float64 tensors).
+
+        start: (t, r6, free, contacts) to refine (`local_steps` at `local_step` of the step
+        sizes and the final temperature) instead of `batch` fresh poses."""
         import torch
 
         from nicag.data.anneal import Schedule, anneal
 
         c = self.config
-        t, r6, free, contacts = self.initial_poses(obj, batch, generator)
+        steps = (c.step_translation, c.step_rotation, c.step_joints)
+        if start is None:
+            t, r6, free, contacts = self.initial_poses(obj, batch, generator)
+            schedule = Schedule(c.steps, steps, c.final_step, c.temperature, c.noise, c.rms_decay)
+        else:
+            t, r6, free, contacts = start
+            schedule = Schedule(c.local_steps, tuple(c.local_step * x for x in steps), c.final_step,
+                                (c.temperature[1], c.temperature[1]), c.noise, c.rms_decay)
         dtype = energy.dtype
 
         def total(t_, r6_, free_):
             return energy.total(energy.terms(t_, r6_, free_, contacts))
 
-        schedule = Schedule(c.steps, (c.step_translation, c.step_rotation, c.step_joints), c.final_step,
-                            c.temperature, c.noise, c.rms_decay)
         params, value = anneal(total, [x.to(dtype) for x in (t, r6, free)], schedule, generator)
         with torch.no_grad():
             terms = energy.terms(*params, contacts)
@@ -306,6 +351,7 @@ class GraspOptimizer:
         contact = ContactEvaluator(self.hand, obj, pitch=c.penetration_pitch)
         lower, upper = spec.lower, spec.upper
         rows: list[tuple] = []
+        found: list[tuple] = []  # the optimizer's parameters of every kept grasp, for local refinement
         rejections: dict[str, int] = {}
         attempts = simulated = 0
         required = 1 if required is None else max(1, min(int(required), n_grasps))
@@ -332,7 +378,13 @@ class GraspOptimizer:
                 generator = torch.Generator().manual_seed(int(seed) * 100003 + batch_index)
                 batch_index += 1
                 size = min(c.batch_size, c.max_attempts - attempts)
-                result = self.optimize(energy, obj, size, generator)
+                local = int(round(c.local_fraction * size)) if found else 0
+                parts = [self.optimize(energy, obj, size - local, generator)] if size > local else []
+                if local:
+                    start_poses = self.local_poses(found, local, generator)
+                    parts.append(self.optimize(energy, obj, local, generator, start=start_poses))
+                result = {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+                refined = np.arange(size) >= size - local
                 rotation = rot6d_to_matrix(result["r6"])
                 quats = matrix_to_quat(rotation).numpy()
                 free = result["free"].numpy()
@@ -367,7 +419,8 @@ class GraspOptimizer:
                                 reject("held by too few fingers")
                             else:
                                 volume = float(contact.penetration_volume(grasp)[0])
-                                rows.append((position, quat, theta, outcome, fingers, depth, volume, False))
+                                rows.append((position, quat, theta, outcome, fingers, depth, volume, bool(refined[k])))
+                                found.append(tuple(result[key][k] for key in ("t", "r6", "free", "contacts")))
                                 bar.update(1)
                     if callback is not None:
                         callback(len(rows), attempts)
@@ -375,7 +428,6 @@ class GraspOptimizer:
         finally:
             bar.close()
         metrics = _metrics(rows)
-        del metrics["refined"]  # no pose here refines another
         return SynthesisResult(
             object_name=obj.name, grasps=_grasps(rows, spec.dof), metrics=metrics, attempts=attempts,
             simulated=simulated, rejections=dict(sorted(rejections.items())), seconds=time.perf_counter() - start,
