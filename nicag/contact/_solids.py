@@ -4,7 +4,6 @@ union, and fixed samples of the solids' surfaces."""
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -243,6 +242,7 @@ class Cells:
         gap, owner = cKDTree(coarse).query(fine)
         order = np.argsort(owner, kind="stable")
         self.fine, self.coarse = fine[order], coarse
+        self.gap = gap[order] * (1 + 1e-9) + 1e-12  # each fine point's distance to its coarse point
         reach = np.zeros(len(coarse))
         np.maximum.at(reach, owner, gap)
         self.reach = reach * (1 + 1e-9) + 1e-12
@@ -304,9 +304,9 @@ def surface_samples(mesh, spacing: float, max_samples: int = 500_000) -> tuple[n
 
 class PartSurfaces:
     """Fixed samples of the surfaces of closed parts, each in its link's frame, as Cells per
-    part: a coarse sample's depth bounds those of its cell, so only the cells that could
-    hold the deepest point are expanded to their fine samples (every surface point within
-    `covering` of one).
+    part: a coarse sample's depth plus a fine sample's `gap` to it bounds the fine sample's
+    depth, so only the cells that could hold the deepest point are expanded to their fine
+    samples (every surface point within `covering` of one).
 
     parts: closed trimesh parts in their link frames; links: the link index of each. A
     sample strictly inside another part of the same link is not on the hand's surface and
@@ -316,7 +316,7 @@ class PartSurfaces:
     def __init__(self, parts: list, links, coarse_spacing: float, fine_spacing: float):
         links = np.asarray(links, dtype=np.intp)
         solids = [solid(part, f"part {k}") for k, part in enumerate(parts)]
-        coarse, reach, fine, sizes, counts = [], [], [], [], []
+        coarse, reach, fine, gap, sizes, counts = [], [], [], [], [], []
         self.covering = 0.0
         for k, part in enumerate(parts):
             f, cover = surface_samples(part, fine_spacing)
@@ -327,10 +327,11 @@ class PartSurfaces:
             cells = Cells(f, coarse_spacing) if len(f) else None
             counts.append(len(cells.coarse) if cells else 0)
             if cells:
-                coarse.append(cells.coarse), reach.append(cells.reach), fine.append(cells.fine)
+                coarse.append(cells.coarse), reach.append(cells.reach), fine.append(cells.fine), gap.append(cells.gap)
                 sizes.append(np.diff(cells.start))
         self.part_start = np.r_[0, np.cumsum(counts)]
         self.part_link = links
         self.coarse, self.reach, self.fine = np.concatenate(coarse), np.concatenate(reach), np.concatenate(fine)
+        self.gap = np.concatenate(gap)
         self.coarse_link = np.repeat(links, counts)
         self.start = np.r_[0, np.cumsum(np.concatenate(sizes))]  # fine of coarse i: start[i]:start[i+1]

@@ -82,8 +82,11 @@ def _hand_in_object(surface, parts, rotation, translation, k, group, depth) -> n
         return depth
     fine, cell = _ranges(parts.start[coarse[keep]], parts.start[coarse[keep] + 1])
     owner = which[keep][cell]
+    limit = bound[keep][cell] + parts.gap[fine]  # 1-Lipschitz: no deeper than its coarse point's bound
+    hopeful = np.flatnonzero(limit > np.maximum(depth[group[owner]], surface.tolerance))
+    fine, owner, limit = fine[hopeful], owner[hopeful], limit[hopeful]
     posed = np.einsum("kij,kj->ki", rotation[owner], parts.fine[fine]) + translation[owner]
-    return surface.max_depth(posed, group[owner], len(depth), floor=depth)
+    return surface.max_depth(posed, group[owner], len(depth), floor=depth, limit=limit)
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from nicag.errors import InputError
 GRID_CELLS = 96  # grid cells along the longest side of the mesh's bounding box
 MAX_GRID_NODES = 400_000
 MAX_SAMPLES = 1_500_000
+BRUTE_FACES = 32  # meshes with at most this many faces test every face for every point (about 1 us a pair)
 PAIR_BUDGET = 200_000  # point-triangle pairs evaluated at once (about 100 MB of temporaries)
 MAX_VOXELS = 20_000_000
 VOXEL_METHODS = ("inside", "trimesh")
@@ -177,6 +178,13 @@ class ClosedSurface:
         loose[near] = far
         return side, lower, upper, loose
 
+    def _tighter(self, points: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """A tight upper bound on the distance to the surface of points known to be within
+        `upper`: the exact distance on a mesh of few faces, else the nearest sample's."""
+        if len(self._triangles) <= BRUTE_FACES:
+            return np.abs(self._exact(points, upper))
+        return self._nearest_sample(points, upper + self.covering_radius)
+
     def _nearest_sample(self, points: np.ndarray, limit: np.ndarray) -> np.ndarray:
         """Distance to the nearest sample, known to be at most `limit` (which speeds the search)."""
         result = np.empty(len(points))
@@ -192,7 +200,10 @@ class ClosedSurface:
         """Exact signed distances of points whose distance to the surface is at most `upper`."""
         n_faces = len(self._triangles)
         radius = (upper + self.covering_radius) * (1 + 1e-9) + 1e-15
-        counts = self._tree.query_ball_point(points, radius, return_length=True)
+        if n_faces <= BRUTE_FACES:  # every face costs less than counting the samples in a deep point's ball
+            counts = np.full(len(points), n_faces + 1)
+        else:
+            counts = self._tree.query_ball_point(points, radius, return_length=True)
         result = np.empty(len(points))
         by_samples = np.flatnonzero(counts <= n_faces)
         for start, stop in _chunks(counts[by_samples], PAIR_BUDGET):
@@ -248,29 +259,38 @@ class ClosedSurface:
             side[near] = np.where(self._exact(points[near], upper[near]) < -self.tolerance, -1, 1)
         return side < 0
 
-    def max_depth(self, points, groups=None, n_groups: int | None = None, bounds: bool = False, floor=None):
+    def max_depth(self, points, groups=None, n_groups: int | None = None, bounds: bool = False, floor=None,
+                  limit=None):
         """Per group, the largest distance to the surface among its points inside the mesh
         (0 for a group with none deeper than `tolerance`). `groups` (N,) ints in
         [0, n_groups); default one group. floor: (n_groups,) depths already reached
         elsewhere; points that cannot exceed their group's floor are not measured (the
         result is then the larger of the two). bounds=True also returns (N,) an upper bound
         on each point's depth (minus its signed distance), <= 0 for points known to be
-        outside.
+        outside. limit: (N,) known upper bounds on the points' depths (e.g. from a nearby
+        point's bound), which spare deep points the search for their nearest sample.
         """
         points = self._points(points)
         groups = np.zeros(len(points), dtype=np.intp) if groups is None else np.asarray(groups, dtype=np.intp)
         n_groups = (int(groups.max()) + 1 if len(groups) else 1) if n_groups is None else n_groups
         depth = np.zeros(n_groups) if floor is None else np.maximum(np.asarray(floor, dtype=np.float64), 0.0)
         side, lower, upper, loose = self._classify(points)
+        if limit is not None:
+            limit = np.asarray(limit, dtype=np.float64)
+            better = (side < 0) & (limit < upper)  # inside, |distance| = depth <= limit
+            upper[better] = limit[better]
+            loose &= ~better
+            side[limit <= self.tolerance] = 1  # outside, or too shallow to count
         if bounds:  # the coarse bounds of deep points are worth tightening once
             tighten = np.flatnonzero((side < 0) & loose)
             if tighten.size:
-                upper[tighten] = self._nearest_sample(points[tighten], upper[tighten] + self.covering_radius)
+                upper[tighten] = self._tighter(points[tighten], upper[tighten])
                 loose[tighten] = False
         bound = np.where(side > 0, -lower, upper) if bounds else None
         # A point near the surface is no deeper than `upper`: measure it only if that could
         # beat its group's floor.
-        near = np.flatnonzero((side == 0) & (upper > depth[groups]))
+        cap = upper if limit is None else np.minimum(upper, limit)
+        near = np.flatnonzero((side == 0) & (cap > depth[groups]))
         if near.size:
             near_depth = -self._exact(points[near], upper[near])
             inside = near_depth > self.tolerance
@@ -285,7 +305,7 @@ class ClosedSurface:
         deep = deep[upper[deep] > floor[groups[deep]]]
         tighten = deep[loose[deep]]
         if tighten.size:
-            upper[tighten] = self._nearest_sample(points[tighten], upper[tighten] + self.covering_radius)
+            upper[tighten] = self._tighter(points[tighten], upper[tighten])
             np.maximum.at(floor, groups[tighten], upper[tighten] - self.covering_radius)
             deep = deep[upper[deep] > floor[groups[deep]]]
         # Exact distances in rounds, the most promising points of each group first, since
