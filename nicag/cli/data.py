@@ -25,9 +25,9 @@ def add_parser(sub) -> None:
     make.add_argument("--objects-limit", type=count, metavar="N",
                       help="experiences in the stream (default: the preset's, quick 12, paper 278)")
     make.add_argument("--grasps", type=count, metavar="N",
-                      help="grasps per object (default: the preset's, quick 200, paper 3600)")
+                      help="grasps per object (default: the preset's, quick 100, paper 3600)")
     make.add_argument("--min-grasps", type=count, metavar="N",
-                      help="objects with fewer grasps are skipped (default: the preset's, quick 200, paper 1000)")
+                      help="objects with fewer grasps are skipped (default: the preset's, quick 100, paper 1000)")
     make.add_argument("--points", type=count, metavar="N", help="points per object cloud (default 1024)")
     make.add_argument("--workers", type=count, metavar="N", help="processes (default: every core)")
     make.add_argument("--seed", type=int, default=0, help="base seed (default 0)")

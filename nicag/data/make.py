@@ -58,12 +58,14 @@ class DataPreset:
 
 
 PRESETS = {
-    # minutes on a 2-core CPU: 12 household objects x 200 grasps
+    # minutes on a 2-core CPU: 12 household objects x 100 grasps under the six-direction
+    # test (a held grasp simulates ~0.2 CPU-s, so 200 per object did not fit 15 minutes);
+    # objects the hand cannot enclose are judged out of reach after one batch of 128 poses.
     # set_size is the household set's own default, so `nicag objects list household` shows
     # the very set the stream is drawn from
-    "quick": DataPreset("quick", objects_limit=12, grasps=200, min_grasps=200, set_size=HOUSEHOLD_COUNT, workers=None,
+    "quick": DataPreset("quick", objects_limit=12, grasps=100, min_grasps=100, set_size=HOUSEHOLD_COUNT, workers=None,
                         synthesis=SynthesisConfig(max_attempts=4000, give_up_after=500),
-                        optimize=OptimizeConfig(max_attempts=2048, give_up_after=256)),
+                        optimize=OptimizeConfig(max_attempts=1024, give_up_after=128)),
     # the paper's scale: 278 objects, about a million grasps; every core, or a Ray cluster
     "paper": DataPreset("paper", objects_limit=278, grasps=3600, min_grasps=1000, set_size=400, workers=None,
                         synthesis=SynthesisConfig(max_attempts=200000, give_up_after=5000),
