@@ -53,7 +53,9 @@ def test_training_validates_and_returns_the_averaged_weights(dlr, tmp_path):
     state_path = tmp_path / "state.pt"
     history = train_model(model, samples, samples, TrainConfig(epochs=4, batch_size=4, weight_average=0.9),
                           progress=False, resume_path=state_path)
-    state = torch.load(state_path, weights_only=True)
+    from nicag.train import _load_state
+
+    state = _load_state(state_path)
     final = model.state_dict()
     for key, value in state["best_state"].items():
         assert torch.equal(final[key], value), key
