@@ -34,7 +34,6 @@ generator per batch) and torch runs on one thread here, so a seed gives the same
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from contextlib import contextmanager
@@ -43,8 +42,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from nicag._fields import replace_checked
-from nicag.data.synthesis import SynthesisResult, _grasps, _jsonable, _metrics, _sim_fields
+from nicag.data.synthesis import SynthesisResult, SynthesizerConfig, _grasps, _metrics
 from nicag.errors import InputError
 
 _COUNTS = ("batch_size", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
@@ -56,7 +54,7 @@ _POSITIVE = ("local_step", "step_translation", "step_rotation", "step_joints", "
 
 
 @dataclass(frozen=True)
-class OptimizeConfig:
+class OptimizeConfig(SynthesizerConfig):
     """Every number of optimization synthesis. Lengths in metres, angles in radians.
 
     `sim` holds SimConfig fields that differ from the defaults; the stored grasps
@@ -143,29 +141,6 @@ class OptimizeConfig:
         object.__setattr__(self, "sim", dict(self.sim))
         self.sim_config()  # unknown or bad SimConfig fields fail here, not in a worker
 
-    def sim_config(self):
-        """The SimConfig the grasps are judged with: the defaults, changed by `sim`."""
-        from nicag.sim import SimConfig
-
-        return SimConfig().replace(**_sim_fields(self.sim))
-
-    def replace(self, **changes) -> "OptimizeConfig":
-        """A copy with some fields changed (unknown names are refused)."""
-        return replace_checked(self, **changes)
-
-    def to_dict(self) -> dict:
-        """Plain JSON-ready values (tuples become lists)."""
-        out = dataclasses.asdict(self)
-        for name in ("standoff", "preshape", "temperature"):
-            out[name] = list(getattr(self, name))
-        out["sim"] = _jsonable(self.sim)
-        return out
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "OptimizeConfig":
-        """The config written by `to_dict` (unknown keys are refused)."""
-        return cls().replace(**dict(values))
-
 
 @contextmanager
 def _one_thread():
@@ -196,13 +171,7 @@ class GraspOptimizer:
         from nicag.hand import load_hand
 
         self.hand = load_hand(hand)
-        if config is None:
-            config = OptimizeConfig()
-        elif isinstance(config, Mapping):
-            config = OptimizeConfig.from_dict(config)
-        if not isinstance(config, OptimizeConfig):
-            raise InputError(f"config must be an OptimizeConfig or a dict, got {type(config).__name__}")
-        self.config = config
+        self.config = config = OptimizeConfig.coerce(config)
         self.frames = hand_frames(self.hand)
         self.spheres = hand_spheres(self.hand, self.frames, config.pad_links)
         others = np.flatnonzero(self.spheres.pad_finger != self.spheres.opposing)

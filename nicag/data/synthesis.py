@@ -41,8 +41,43 @@ from nicag.errors import InputError
 SIM_METRICS = ("object_displacement", "contacts", "initial_penetration", "backoff", "opening", "sim_time")
 
 
+class SynthesizerConfig:
+    """What every synthesizer's frozen config dataclass shares: the SimConfig its grasps are
+    judged with (the defaults changed by its `sim` field), checked copies, and JSON."""
+
+    def sim_config(self):
+        """The SimConfig the grasps are judged with: the defaults, changed by `sim`."""
+        from nicag.sim import SimConfig
+
+        return SimConfig().replace(**_sim_fields(self.sim))
+
+    def replace(self, **changes):
+        """A copy with some fields changed (unknown names are refused)."""
+        return replace_checked(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready values (tuples become lists)."""
+        return _jsonable(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]):
+        """The config written by `to_dict` (unknown keys are refused)."""
+        return cls().replace(**dict(values))
+
+    @classmethod
+    def coerce(cls, config):
+        """`config` as this class: None gives the defaults, a dict its fields."""
+        if config is None:
+            return cls()
+        if isinstance(config, Mapping):
+            return cls.from_dict(config)
+        if not isinstance(config, cls):
+            raise InputError(f"config must be a {cls.__name__} or a dict, got {type(config).__name__}")
+        return config
+
+
 @dataclass(frozen=True)
-class SynthesisConfig:
+class SynthesisConfig(SynthesizerConfig):
     """Every number of sample-and-close synthesis. Lengths in metres, angles in radians.
 
     Budget: stop after `max_attempts` candidates; from `give_up_after` candidates on, stop
@@ -105,27 +140,6 @@ class SynthesisConfig:
             raise InputError("SynthesisConfig.preshape must lie in [0, 1]")
         object.__setattr__(self, "sim", dict(self.sim))
         self.sim_config()  # unknown or bad SimConfig fields fail here, not in a worker
-
-    def sim_config(self):
-        """The SimConfig the grasps are judged with: the defaults, changed by `sim`."""
-        from nicag.sim import SimConfig
-
-        return SimConfig().replace(**_sim_fields(self.sim))
-
-    def replace(self, **changes) -> "SynthesisConfig":
-        """A copy with some fields changed (unknown names are refused)."""
-        return replace_checked(self, **changes)
-
-    def to_dict(self) -> dict:
-        """Plain JSON-ready values (tuples become lists)."""
-        out = dataclasses.asdict(self)
-        out["gap"], out["preshape"], out["sim"] = list(self.gap), list(self.preshape), _jsonable(self.sim)
-        return out
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "SynthesisConfig":
-        """The config written by `to_dict` (unknown keys are refused)."""
-        return cls().replace(**dict(values))
 
 
 def _sim_fields(values: Mapping[str, Any]) -> dict:
@@ -242,13 +256,7 @@ class SampleAndClose:
         from nicag.hand import load_hand
 
         self.hand = load_hand(hand)
-        if config is None:
-            config = SynthesisConfig()
-        elif isinstance(config, Mapping):
-            config = SynthesisConfig.from_dict(config)
-        if not isinstance(config, SynthesisConfig):
-            raise InputError(f"config must be a SynthesisConfig or a dict, got {type(config).__name__}")
-        self.config = config
+        self.config = SynthesisConfig.coerce(config)
         self.frames = hand_frames(self.hand)
         spec = self.hand.spec
         self._span = np.where(np.isfinite(spec.upper - spec.lower), spec.upper - spec.lower, math.pi)
