@@ -33,6 +33,7 @@ _LAZY = {
     "check_same_success_test": "nicag.sim.config",
     "paper_reading": "nicag.sim.config",
     "with_rules": "nicag.sim.config",
+    "PROTOCOL_FIELDS": "nicag.sim.config",
     "GraspSimulator": "nicag.sim.simulator",
     "GraspScene": "nicag.sim.scene",
     "build_scene": "nicag.sim.scene",

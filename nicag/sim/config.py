@@ -187,6 +187,10 @@ def _jsonable(value):
     return value
 
 
+# The fields of the protocol (the rest describe the scene): from max_initial_depth on.
+_FIELD_NAMES = [f.name for f in dataclasses.fields(SimConfig)]
+PROTOCOL_FIELDS = tuple(_FIELD_NAMES[_FIELD_NAMES.index("max_initial_depth"):])
+
 # Raised whenever the protocol's code changes what a config's verdicts mean.
 SUCCESS_TEST_VERSION = 2
 
@@ -208,12 +212,10 @@ def _describe(test: dict | None) -> str:
 
 
 def with_rules(config: SimConfig, preset: str) -> SimConfig:
-    """`config` with the protocol rules of a preset (the fields in which the presets
-    differ) in place of its own, its scene (friction, mass, timestep...) kept."""
+    """`config` with every protocol field of a preset (`PROTOCOL_FIELDS`) in place of its
+    own, its scene (friction, mass, timestep...) kept."""
     target = SimConfig.preset(preset)
-    rules = {f.name: getattr(target, f.name) for f in dataclasses.fields(SimConfig)
-             if len({getattr(p, f.name) for p in SIM_PRESETS.values()}) > 1}
-    return config.replace(**rules)
+    return config.replace(**{name: getattr(target, name) for name in PROTOCOL_FIELDS})
 
 
 def paper_reading(config: SimConfig) -> SimConfig:
