@@ -9,8 +9,10 @@ import math
 import numpy as np
 import pytest
 import torch
+import trimesh
 
 import sim_poses as poses
+from nicag import Grasp
 from nicag.errors import InputError
 from nicag.sim import (DROPPED, INITIAL_PENETRATION, SIM_PRESETS, SLIPPED, TOO_FEW_FINGERS, GraspSimulator,
                        SimConfig, check_same_success_test, paper_reading, with_rules)
@@ -86,8 +88,6 @@ def test_the_shake_alone_throws_off_an_object_resting_on_the_palm(dlr, cube):
 def test_a_wrap_grasp_holds_in_every_direction(dlr):
     from test_sim import MASS, wrap_grasp
 
-    import trimesh
-
     cylinder = trimesh.creation.cylinder(radius=0.035, height=0.15, sections=32)
     result = judge(dlr, cylinder, wrap_grasp(), SimConfig(object_mass=MASS))
     assert result.success and result.directions_held == 6
@@ -161,3 +161,29 @@ def test_results_carry_every_direction(dlr, cube):
     assert data["direction_reasons"] == list(result.direction_reasons)
     assert set(data) >= {"directions_held", "object_rotation", "touching_fingers", "initial_depth", "initial_volume"}
     assert torch.is_tensor(poses.palm_support(dlr).t)
+
+
+# Found by synthesis, `GraspOptimizer(dlr).synthesize(mesh, 4, seed=0)` (the `optimize`
+# synthesizer, validated under the headline test), kept here to five decimals.
+SYNTHESIZED = {
+    "power grasp of a cylinder": (
+        lambda: trimesh.creation.cylinder(radius=0.03, height=0.12, sections=32),
+        [0.09524, 0.15246, -0.03774], [0.61, 0.65744, -0.22243, -0.38236],
+        [-0.1373, 0.1679, 0.1669, 0.1669, 0.0309, 0.1695, 0.1684, 0.1684, 0.0132, 0.194, 0.1707, 0.1707,
+         -0.0328, 0.2062, 0.1301, 0.1301, 0.1069, 0.1983, 0.1705, 0.1705]),
+    "pinch of a small box": (
+        lambda: trimesh.creation.box((0.04, 0.04, 0.04)),
+        [0.04181, 0.15764, -0.06751], [0.44883, 0.31204, 0.27679, -0.79029],
+        [-0.0337, 0.1788, 0.2441, 0.2441, 0.0621, 0.216, 0.1197, 0.1197, 0.0505, 0.1221, 0.1505, 0.1505,
+         0.0038, 0.3766, 0.2716, 0.2716, 0.0932, 0.4369, 0.3006, 0.3006]),
+}
+
+
+@pytest.mark.parametrize("name", list(SYNTHESIZED))
+def test_synthesized_grasps_hold_in_every_direction(dlr, name):
+    make, t, q, theta = SYNTHESIZED[name]
+    grasp = Grasp(torch.tensor(t, dtype=torch.float64), torch.tensor(q, dtype=torch.float64),
+                        torch.tensor(theta, dtype=torch.float64))
+    result = judge(dlr, make(), grasp, SimConfig())
+    assert result.success and result.directions_held == 6, result.direction_reasons
+    assert result.touching_fingers >= 3 and result.initial_depth <= SimConfig().max_initial_depth
