@@ -89,14 +89,15 @@ class TrainConfig:
 
 
 # Turning an object and its grasps together about the vertical leaves the grasp as good as
-# it was (gravity is along -z of the object frame): free extra data for a small stream.
+# it was (the success test treats every gravity direction alike): extra data for a small stream.
 UPRIGHT_TURNS = Augmentation(max_dropout=0.0, rotate=True, rotation_axis=(0.0, 0.0, 1.0))
 
 TRAIN_PRESETS = {
-    # a quick stream has about 1.5k training samples: small batches give the model enough
-    # steps, the turns more orientations of its 12 objects; early stopping ends it sooner
-    "quick": TrainConfig(epochs=300, batch_size=64, plateau_patience=8, early_stop_patience=20,
-                         augmentation=UPRIGHT_TURNS),
+    # a quick stream has about 720 training samples (12 objects x 60): batches of 32 give the
+    # model enough steps, and the longer patience lets it leave the mean grasp first (with
+    # batches of 64 and patience 8 / 20 it never did, seeds 0 and 1); the turns were no
+    # better on validation here (28.1 against 27.7 without), so none
+    "quick": TrainConfig(epochs=300, batch_size=32, plateau_patience=15, early_stop_patience=40),
     "paper": TrainConfig(),
 }
 
