@@ -71,6 +71,21 @@ def test_other_settings_are_refused(objects, uninterrupted, tmp_path):
         make_dataset(tmp_path, "dlr_hit2", objects, **SMALL)
 
 
+def test_datasets_record_the_success_test_and_refuse_another(objects, uninterrupted):
+    from nicag.data.make import PRESETS
+    from nicag.data.storage import open_dataset
+    from nicag.sim import PROTOCOL_FIELDS, SIM_PRESETS, SimConfig
+
+    assert open_dataset(uninterrupted).success_test() == SimConfig().success_test()
+    # continuing the folder with grasps judged by the paper's protocol is another job
+    paper, headline = SIM_PRESETS["paper"], SIM_PRESETS["headline"]
+    rules = {name: getattr(paper, name) for name in PROTOCOL_FIELDS if getattr(paper, name) != getattr(headline, name)}
+    lenient = PRESETS["quick"].optimize.replace(sim=rules)
+    assert lenient.sim_config().success_test()["preset"] == "paper"
+    with pytest.raises(JobError, match="success_test"):
+        make_dataset(uninterrupted, "dlr_hit2", objects, synthesis=lenient, **SMALL)
+
+
 def test_objects_with_too_few_grasps_are_skipped_and_recorded(objects, tmp_path):
     dataset = make_dataset(tmp_path / "d", "dlr_hit2", objects[:1], objects_limit=1, grasps=5, min_grasps=5, workers=1,
                            progress=False, synthesis={"max_attempts": 3})
