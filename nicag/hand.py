@@ -228,24 +228,40 @@ class Hand:
 
     @cached_property
     def link_fingers(self) -> dict:
-        """{URDF link: its finger, or None for links of the palm}.
+        """{URDF link: its finger, or None for the palm}.
 
-        A finger is named by the movable joint nearest the root on the way to the link,
-        so every chain of joints hanging from the palm is one finger, on any hand.
+        A finger is a chain of links that carries exactly one fingertip
+        (`spec.fingertip_links`, else the leaf links), up to the link where chains branch;
+        it is named by the topmost movable joint of that chain (the link's name when the
+        chain has none). Links that carry several fingertips (the palm, and a wrist or
+        slider above it) or none (a frame on the palm) are None.
         """
         info = self.urdf_info
         parent = {j.child: j for j in info.joints}
+        has_child = {j.parent for j in info.joints}
+        tips = self.spec.fingertip_links or tuple(link for link in info.links if link not in has_child)
+        carried: dict[str, set] = {link: set() for link in info.links}
+        for tip in tips:
+            link = tip
+            while True:
+                carried[link].add(tip)
+                if link not in parent:
+                    break
+                link = parent[link].parent
 
-        def top_joint(link):
-            top = None
-            while link in parent:
+        def finger(link):
+            if len(carried[link]) != 1:
+                return None
+            name = link
+            while link in parent and len(carried[parent[link].parent]) == 1:
                 joint = parent[link]
                 if joint.type != "fixed":
-                    top = joint.name
+                    name = joint.name
                 link = joint.parent
-            return top
+            joint = parent.get(link)
+            return joint.name if joint is not None and joint.type != "fixed" else name
 
-        return {link: top_joint(link) for link in info.links}
+        return {link: finger(link) for link in info.links}
 
     @cached_property
     def pinocchio_model(self):

@@ -187,3 +187,20 @@ def test_synthesized_grasps_hold_in_every_direction(dlr, name):
     result = judge(dlr, make(), grasp, SimConfig())
     assert result.success and result.directions_held == 6, result.direction_reasons
     assert result.touching_fingers >= 3 and result.initial_depth <= SimConfig().max_initial_depth
+
+
+def test_fingers_are_the_chains_below_the_branch_on_any_hand(dlr):
+    import nicag
+
+    fingers = dlr.link_fingers
+    assert {fingers[f"{name}_tip"] for name in ("thumb", "index", "middle", "ring", "little")} == \
+        {"thumb_j0", "index_j0", "middle_j0", "ring_j0", "little_j0"}
+    assert fingers["palm"] is None and fingers["grasp_frame"] is None and fingers["thumb_base"] == "thumb_j0"
+    # a gripper whose two fingers hang from a wrist roll and a slider: those are not fingers
+    from pathlib import Path
+
+    gripper = nicag.load_hand(str(Path(__file__).parent / "fixtures" / "gripper" / "gripper.urdf"))
+    fingers = gripper.link_fingers
+    assert fingers["wrist"] is None and fingers["slider"] is None
+    assert fingers["left_tip"] == fingers["left_proximal"] != fingers["right_tip"]
+    assert len(set(fingers.values()) - {None}) == 2

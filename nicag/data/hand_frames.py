@@ -18,7 +18,8 @@ class HandFrames:
     from the pre-grasp to the closed configuration). centre: the point the object is aimed
     at (the centroid of the fingertips in the closed configuration). reach: the largest
     distance of a hand surface point from the centre, with the fingers open.
-    fingers: {name: theta indices} for each chain of joints hanging from the palm;
+    fingers: {name: theta indices} for each finger (`Hand.link_fingers`), and under None
+    the joints of the palm's own chain (a wrist or slider above the fingers), if any;
     link_finger: {link: finger name or None for links of the palm}.
     closing: per joint +1 / -1 / 0, the sign of (closed - pregrasp).
     """

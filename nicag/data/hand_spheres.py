@@ -43,7 +43,7 @@ def hand_spheres(hand, frames, pad_links: int = 2) -> HandSpheres:
 
     spec = hand.spec
     kin = hand.kinematics(dtype=torch.float64)
-    fingers = list(frames.fingers)
+    fingers = [name for name in frames.fingers if name is not None]  # None: joints of the palm or wrist
     depth = _link_depths(hand)
     link_index = {name: k for k, name in enumerate(kin.link_names)}
     open_theta = torch.tensor(spec.pregrasp)
