@@ -42,7 +42,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from nicag.data.synthesis import SynthesisResult, SynthesizerConfig, _grasps, _metrics
+from nicag.data.synthesis import Synthesizer, SynthesisResult, SynthesizerConfig, _grasps, _metrics
 from nicag.errors import InputError
 
 _COUNTS = ("batch_size", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
@@ -155,24 +155,17 @@ def _one_thread():
         torch.set_num_threads(before)
 
 
-class GraspOptimizer:
-    """Optimization grasp synthesis for one hand (the `optimize` synthesizer).
-
-    hand: a Hand, HandSpec or registered name. config: an OptimizeConfig, a dict of its
-    fields, or None for the defaults. `synthesize(obj, n_grasps, seed)` returns a
-    SynthesisResult; see the module docstring for the algorithm.
-    """
+class GraspOptimizer(Synthesizer):
+    """Optimization grasp synthesis (the `optimize` synthesizer; see the module docstring
+    for the algorithm), configured by an OptimizeConfig."""
 
     config_class = OptimizeConfig
 
     def __init__(self, hand, config: OptimizeConfig | Mapping | None = None):
-        from nicag.data.hand_frames import hand_frames
         from nicag.data.hand_spheres import hand_spheres
-        from nicag.hand import load_hand
 
-        self.hand = load_hand(hand)
-        self.config = config = OptimizeConfig.coerce(config)
-        self.frames = hand_frames(self.hand)
+        super().__init__(hand, config)
+        config = self.config
         self.spheres = hand_spheres(self.hand, self.frames, config.pad_links)
         others = np.flatnonzero(self.spheres.pad_finger != self.spheres.opposing)
         if config.contacts - 1 > len(others):

@@ -241,23 +241,30 @@ class _Candidate:
     noise: np.ndarray  # (dof,) in [-1, 1]
 
 
-class SampleAndClose:
-    """Sample-and-close grasp synthesis for one hand (the `sample_and_close` synthesizer).
+class Synthesizer:
+    """What a synthesizer plugin is built from: `Synthesizer(hand, config)` with hand a
+    Hand, HandSpec or registered name and config a `config_class`, a dict of its fields,
+    or None for the defaults; `synthesize(obj, n_grasps, seed, ...)` -> SynthesisResult."""
 
-    hand: a Hand, HandSpec or registered name. config: a SynthesisConfig, a dict of its
-    fields, or None for the defaults. `synthesize(obj, n_grasps, seed)` returns a
-    SynthesisResult; see the module docstring for the algorithm.
-    """
+    config_class: type = SynthesizerConfig
 
-    config_class = SynthesisConfig
-
-    def __init__(self, hand, config: SynthesisConfig | Mapping | None = None):
+    def __init__(self, hand, config=None):
         from nicag.data.hand_frames import hand_frames
         from nicag.hand import load_hand
 
         self.hand = load_hand(hand)
-        self.config = SynthesisConfig.coerce(config)
+        self.config = self.config_class.coerce(config)
         self.frames = hand_frames(self.hand)
+
+
+class SampleAndClose(Synthesizer):
+    """Sample-and-close grasp synthesis (the `sample_and_close` synthesizer; see the module
+    docstring for the algorithm), configured by a SynthesisConfig."""
+
+    config_class = SynthesisConfig
+
+    def __init__(self, hand, config: SynthesisConfig | Mapping | None = None):
+        super().__init__(hand, config)
         spec = self.hand.spec
         self._span = np.where(np.isfinite(spec.upper - spec.lower), spec.upper - spec.lower, math.pi)
         # closing ends at the limit each joint closes toward; spread joints keep their pre-shape
