@@ -42,7 +42,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from nicag.data.synthesis import Synthesizer, SynthesisResult, SynthesizerConfig, _grasps, _metrics
+from nicag.data.synthesis import Synthesizer, SynthesisResult, SynthesizerConfig, _grasps, _metrics, budget_spent, judge_candidate
 from nicag.errors import InputError
 
 _COUNTS = ("batch_size", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
@@ -321,21 +321,12 @@ class GraspOptimizer(Synthesizer):
         def reject(reason: str) -> None:
             rejections[reason] = rejections.get(reason, 0) + 1
 
-        def out_of_reach() -> bool:
-            if attempts < c.give_up_after:
-                return False
-            rate = c.reach_optimism * len(rows) / attempts
-            return len(rows) + rate * (c.max_attempts - attempts) < required
-
         bar = tqdm(total=n_grasps, desc=obj.name, unit="grasp", disable=not progress, dynamic_ncols=True, leave=False)
         stopped, batch_index = "enough grasps", 0
         try:
             while len(rows) < n_grasps:
-                if attempts >= c.max_attempts:
-                    stopped = "attempt budget spent"
-                    break
-                if out_of_reach():
-                    stopped = "out of reach"
+                if over := budget_spent(c, attempts, len(rows), required):
+                    stopped = over
                     break
                 generator = torch.Generator().manual_seed(int(seed) * 100003 + batch_index)
                 batch_index += 1
@@ -373,12 +364,10 @@ class GraspOptimizer(Synthesizer):
                             reject("penetration")
                         else:
                             simulated += 1
-                            outcome = simulator.evaluate_one(position, quat, theta)
-                            fingers = len(frames.fingers_of(outcome.touching_links))
-                            if not outcome.success:
-                                reject(outcome.reason or "failed")
-                            elif fingers < c.min_fingers:
-                                reject("held by too few fingers")
+                            outcome, fingers, why = judge_candidate(simulator, frames, c.min_fingers,
+                                                                    position, quat, theta)
+                            if why:
+                                reject(why)
                             else:
                                 volume = float(contact.penetration_volume(grasp)[0])
                                 rows.append((position, quat, theta, outcome, fingers, depth, volume, bool(refined[k])))

@@ -142,6 +142,31 @@ class SynthesisConfig(SynthesizerConfig):
         self.sim_config()  # unknown or bad SimConfig fields fail here, not in a worker
 
 
+def budget_spent(config, attempts: int, kept: int, required: int) -> str:
+    """Why a search with `config`'s budget (max_attempts, give_up_after, reach_optimism)
+    stops now, or "" to go on: "attempt budget spent", or "out of reach" once the grasps
+    still required are out of reach even at reach_optimism times the acceptance so far."""
+    if attempts >= config.max_attempts:
+        return "attempt budget spent"
+    if attempts >= config.give_up_after:
+        rate = config.reach_optimism * kept / attempts
+        if kept + rate * (config.max_attempts - attempts) < required:
+            return "out of reach"
+    return ""
+
+
+def judge_candidate(simulator, frames, min_fingers: int, position, quat, theta) -> tuple:
+    """(GraspResult, fingers touching at the end, "" if kept else why not) of one candidate,
+    simulated up to its first failed gravity direction (the same verdict, sooner)."""
+    result = simulator.evaluate_one(position, quat, theta, stop_at_failure=True)
+    fingers = len(frames.fingers_of(result.touching_links))
+    if not result.success:
+        return result, fingers, result.reason or "failed"
+    if fingers < min_fingers:
+        return result, fingers, "held by too few fingers"
+    return result, fingers, ""
+
+
 def _sim_fields(values: Mapping[str, Any]) -> dict:
     """SimConfig keyword values from JSON (lists back to the tuples SimConfig holds)."""
     return {k: tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
@@ -407,21 +432,12 @@ class SampleAndClose(Synthesizer):
 
         required = 1 if required is None else max(1, min(int(required), int(n_grasps)))
 
-        def out_of_reach() -> bool:
-            if attempts < c.give_up_after:
-                return False
-            rate = c.reach_optimism * len(rows) / attempts
-            return len(rows) + rate * (c.max_attempts - attempts) < required
-
         bar = tqdm(total=int(n_grasps), desc=obj.name, unit="grasp", disable=not progress, dynamic_ncols=True, leave=False)
         try:
             stopped = "enough grasps"
             while len(rows) < n_grasps:
-                if attempts >= c.max_attempts:
-                    stopped = "attempt budget spent"
-                    break
-                if out_of_reach():
-                    stopped = "out of reach"
+                if over := budget_spent(c, attempts, len(rows), required):
+                    stopped = over
                     break
                 attempts += 1
                 refined = bool(found) and rng.uniform() < c.local_fraction
@@ -437,12 +453,9 @@ class SampleAndClose(Synthesizer):
                         reject("too few fingers close on the object")
                     else:
                         simulated += 1
-                        result = simulator.evaluate_one(position, quat, theta, stop_at_failure=True)
-                        fingers = len(frames.fingers_of(result.touching_links))
-                        if not result.success:
-                            reject(result.reason or "failed")
-                        elif fingers < c.min_fingers:
-                            reject("held by too few fingers")
+                        result, fingers, why = judge_candidate(simulator, frames, c.min_fingers, position, quat, theta)
+                        if why:
+                            reject(why)
                         else:
                             grasp = Grasp(torch.tensor(position[None]), torch.tensor(quat[None]), torch.tensor(theta[None]))
                             depth = float(contact.penetration_depth(grasp)[0])
