@@ -54,9 +54,9 @@ def evaluate_grasps(hand, obj, grasps: Grasp, sim_config=None, pitch: float = 0.
     obj = as_object(obj)
     sim_config = SimConfig.preset(sim_config) if isinstance(sim_config, str) else sim_config or SimConfig()
     flat = Grasp(*(x.reshape(-1, x.shape[-1]).double() for x in (grasps.t, grasps.q, grasps.theta)))
-    results = GraspSimulator(hand, obj, sim_config).evaluate(flat)
+    contact = ContactEvaluator(hand, obj, pitch=pitch)  # one object setup for the metrics and the start check
+    results = GraspSimulator(hand, obj, sim_config, contact=contact).evaluate(flat)
     paper = GraspSimulator(hand, obj, paper_reading(sim_config)).evaluate(flat)
-    contact = ContactEvaluator(hand, obj, pitch=pitch)
     depth = contact.penetration_depth(flat) if len(results) else np.zeros(0)
     volume = contact.penetration_volume(flat) if len(results) else np.zeros(0)
     return GraspQuality(

@@ -309,8 +309,8 @@ class GraspOptimizer(Synthesizer):
         c, frames, spec = self.config, self.frames, self.hand.spec
         start = time.perf_counter()
         energy = self.energy(obj, seed=seed)
-        simulator = GraspSimulator(self.hand, obj, c.sim_config())
         contact = ContactEvaluator(self.hand, obj, pitch=c.penetration_pitch)
+        simulator = GraspSimulator(self.hand, obj, c.sim_config(), contact=contact)
         lower, upper = spec.lower, spec.upper
         rows: list[tuple] = []
         found: list[tuple] = []  # the optimizer's parameters of every kept grasp, for local refinement

@@ -414,9 +414,9 @@ class SampleAndClose(Synthesizer):
         c, frames = self.config, self.frames
         start = time.perf_counter()
         rng = np.random.default_rng(int(seed))
-        simulator = GraspSimulator(self.hand, obj, c.sim_config())
-        scene = simulator.scene
         contact = ContactEvaluator(self.hand, obj, pitch=c.penetration_pitch)
+        simulator = GraspSimulator(self.hand, obj, c.sim_config(), contact=contact)
+        scene = simulator.scene
         radius = float(np.linalg.norm(obj.mesh.vertices, axis=1).max())
         extents = np.asarray(obj.extents, dtype=np.float64)
 

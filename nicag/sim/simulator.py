@@ -31,11 +31,12 @@ class GraspSimulator:
     `.mesh` (a nicag GraspObject, whose convex parts become its collision geometry).
     config: a SimConfig (default: the headline test) or a preset name ("headline",
     "paper"). Grasps are in the object's frame. The scene is compiled once here and reset
-    for every grasp; when the config bounds the initial overlap on the real meshes, the
-    object's exact geometry for it is built here too (it needs a closed mesh).
+    for every grasp. When the config bounds the initial overlap on the real meshes, the
+    object must be closed (checked here); contact: a ContactEvaluator of the same hand and
+    object to measure it with (one is built when first needed otherwise).
     """
 
-    def __init__(self, hand, obj, config: SimConfig | None = None):
+    def __init__(self, hand, obj, config: SimConfig | None = None, contact=None):
         from nicag.hand import load_hand
 
         self.hand = load_hand(hand)
@@ -45,25 +46,32 @@ class GraspSimulator:
             raise InputError(f"config must be a SimConfig or a preset name, got {type(self.config).__name__}")
         self.scene = build_scene(self.hand, obj, self.config)
         self._protocol = Protocol(self.scene)
-        self._overlap = self._overlap_measure(obj) if self.config.needs_overlap else None
+        self._contact = contact
+        if self.config.needs_overlap and contact is None:
+            from nicag.contact import surface_of
+            from nicag.sim.object_body import object_mesh
 
-    def _overlap_measure(self, obj):
-        """(position, quat, theta) -> (depth, volume) of the hand's overlap with the real object mesh."""
+            surface_of(object_mesh(obj), "object mesh")  # an open mesh is refused now, not mid-run
+        self._overlap = self._measure_overlap if self.config.needs_overlap else None
+
+    def _measure_overlap(self, position, quat, theta) -> tuple[float, float]:
+        """(depth, volume) of the hand's overlap with the real object mesh, for one grasp.
+
+        The ContactEvaluator (the one given, or one built on the first overlapping start:
+        most starts do not overlap at all) measures it at the config's `overlap_pitch`.
+        """
         import torch
 
-        from nicag.contact import ContactEvaluator
         from nicag.grasp import Grasp
-        from nicag.sim.object_body import object_mesh
 
-        evaluator = ContactEvaluator(self.hand, object_mesh(obj))
-        pitch = self.config.overlap_pitch
+        if self._contact is None:
+            from nicag.contact import ContactEvaluator
+            from nicag.sim.object_body import object_mesh
 
-        def measure(position, quat, theta):
-            grasp = Grasp(*(torch.as_tensor(np.asarray(x, dtype=np.float64)[None]) for x in (position, quat, theta)))
-            depth, volume = evaluator.overlap(grasp, pitch=pitch)
-            return float(depth[0]), float(volume[0])
-
-        return measure
+            self._contact = ContactEvaluator(self.hand, object_mesh(self.object))
+        grasp = Grasp(*(torch.as_tensor(np.asarray(x, dtype=np.float64)[None]) for x in (position, quat, theta)))
+        depth, volume = self._contact.overlap(grasp, pitch=self.config.overlap_pitch)
+        return float(depth[0]), float(volume[0])
 
     def evaluate(self, grasps, progress: bool = False, stop_at_failure: bool = False) -> list[GraspResult]:
         """One GraspResult per grasp (a single grasp gives a list of one), in order.
