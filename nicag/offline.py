@@ -17,7 +17,7 @@ from nicag.io import write_text_atomic
 
 def union_samples(dataset, split: str):
     """The SampleSet of one split over every experience of a dataset, in stream order."""
-    from nicag.train import SampleSet
+    from nicag.data.samples import SampleSet
 
     return SampleSet.concat([dataset.experience(name).samples(split) for name in dataset.order])
 

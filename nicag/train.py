@@ -17,52 +17,10 @@ from pathlib import Path
 import torch
 
 from nicag.data.augment import Augmentation
+from nicag.data.samples import SampleSet  # re-exported: nicag.train.SampleSet
 from nicag.errors import InputError
-from nicag.grasp import Grasp
 from nicag.losses import LossWeights, model_loss
 from nicag.weight_average import WeightAverage
-
-
-@dataclass
-class SampleSet:
-    """(point cloud, grasp) pairs: one cloud per object, and each grasp's object index."""
-
-    points: torch.Tensor  # (O, N, 3)
-    object_index: torch.Tensor  # (M,) long
-    grasps: Grasp  # (M,)
-
-    def __post_init__(self):
-        if self.points.ndim != 3 or self.points.shape[-1] != 3:
-            raise InputError(f"SampleSet points must be (objects, N, 3), got {tuple(self.points.shape)}")
-        if self.object_index.shape != self.grasps.batch_shape:
-            raise InputError("SampleSet needs one object index per grasp")
-        if len(self.object_index) and int(self.object_index.max()) >= len(self.points):
-            raise InputError("SampleSet object index out of range")
-
-    def __len__(self) -> int:
-        return len(self.object_index)
-
-    def subset(self, index: torch.Tensor) -> "SampleSet":
-        """The samples at `index`, with only the clouds they use."""
-        used, remapped = torch.unique(self.object_index[index], return_inverse=True)
-        return SampleSet(self.points[used], remapped, self.grasps[index])
-
-    def batches(self, batch_size: int, generator: torch.Generator | None = None, shuffle: bool = True):
-        order = torch.randperm(len(self), generator=generator) if shuffle else torch.arange(len(self))
-        for start in range(0, len(self), batch_size):
-            yield self.subset(order[start:start + batch_size])
-
-    @staticmethod
-    def concat(sets: list["SampleSet"]) -> "SampleSet":
-        offsets, total = [], 0
-        for s in sets:
-            offsets.append(total)
-            total += len(s.points)
-        return SampleSet(
-            torch.cat([s.points for s in sets]),
-            torch.cat([s.object_index + o for s, o in zip(sets, offsets)]),
-            Grasp.cat([s.grasps for s in sets]),
-        )
 
 
 @dataclass

@@ -12,7 +12,8 @@ from nicag.checksum import sha256_bytes
 from model_helpers import TINY, cloud, random_grasps
 from nicag.errors import CheckpointError
 from nicag.model import GraspCVAE, load_checkpoint, save_checkpoint
-from nicag.train import SampleSet, TrainConfig, train_model
+from nicag.data.samples import SampleSet
+from nicag.train import TrainConfig, train_model
 
 
 def flip(path, at: float = 0.5, count: int = 1) -> None:

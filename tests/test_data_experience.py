@@ -9,7 +9,7 @@ import torch
 from test_data_helpers import fake_experience
 from nicag.data.experience import GraspExperience, object_seed, split_code, split_labels
 from nicag.errors import InputError
-from nicag.train import SampleSet
+from nicag.data.samples import SampleSet
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 10, 37, 200, 3600])

@@ -8,7 +8,7 @@ from test_data_helpers import fake_experience
 from nicag.data.errors import PhaseAccessError
 from nicag.data.stream import GraspStream
 from nicag.errors import InputError
-from nicag.train import SampleSet
+from nicag.data.samples import SampleSet
 
 
 @pytest.fixture

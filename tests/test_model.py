@@ -14,7 +14,8 @@ from nicag.losses import LossWeights, grasp_loss, learnability, model_loss
 from nicag.model import GraspCVAE, load_checkpoint, make_model_config, save_checkpoint
 from nicag.sealed import load_sealed
 from nicag.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix
-from nicag.train import SampleSet, TrainConfig, evaluate_loss, train_model
+from nicag.data.samples import SampleSet
+from nicag.train import TrainConfig, evaluate_loss, train_model
 from model_helpers import TINY, cloud, random_grasps
 
 

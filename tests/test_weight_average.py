@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from nicag.errors import InputError
-from nicag.train import SampleSet, TrainConfig, evaluate_loss, train_model
+from nicag.data.samples import SampleSet
+from nicag.train import TrainConfig, evaluate_loss, train_model
 from nicag.weight_average import WeightAverage
 from model_helpers import TINY, cloud, random_grasps
 

@@ -5,7 +5,7 @@ dataset on disk.
     dataset = make_dataset("my_data", "dlr_hit2", "household", preset="quick")
     stream = dataset.stream()
     with stream.phase(0) as phase:
-        train = phase.train()          # nicag.train.SampleSet
+        train = phase.train()          # nicag.data.SampleSet
     tests = stream.test_sets(upto=0)   # evaluation only
 
 docs/data.md describes the file format, the synthesis algorithm and the stream's rules.
@@ -34,6 +34,7 @@ _LAZY = {
     "rotate_grasps": "nicag.data.augment",
     "rotate_points": "nicag.data.augment",
     "rotate_samples": "nicag.data.augment",
+    "SampleSet": "nicag.data.samples",
     "GraspDataset": "nicag.data.storage",
     "open_dataset": "nicag.data.storage",
     "validate_dataset": "nicag.data.storage",

@@ -89,7 +89,7 @@ def rotate_grasps(grasps, rotation: torch.Tensor):
 
 def rotate_samples(samples, rotations: torch.Tensor):
     """A SampleSet with cloud o and each of its grasps turned by rotations[o] (O, 3, 3)."""
-    from nicag.train import SampleSet
+    from nicag.data.samples import SampleSet
 
     if rotations.shape != (len(samples.points), 3, 3):
         raise InputError(f"rotate_samples needs one rotation per cloud, {len(samples.points)}, got {tuple(rotations.shape)}")
@@ -116,7 +116,7 @@ def random_rotate(samples, generator: torch.Generator | None = None, per_sample:
     per_sample=True gives every grasp its own rotation and its own copy of the cloud (the
     set then holds one cloud per sample).
     """
-    from nicag.train import SampleSet
+    from nicag.data.samples import SampleSet
 
     if per_sample:
         samples = SampleSet(samples.points[samples.object_index], torch.arange(len(samples)), samples.grasps)
@@ -140,8 +140,8 @@ class Augmentation:
     rotation_axis: tuple | None = None
 
     def __call__(self, samples, generator: torch.Generator | None = None):
-        """The augmented copy of `samples` (a nicag.train.SampleSet)."""
-        from nicag.train import SampleSet
+        """The augmented copy of `samples` (a nicag.data.SampleSet)."""
+        from nicag.data.samples import SampleSet
 
         if self.rotate:
             samples, _ = random_rotate(samples, generator, axis=self.rotation_axis)

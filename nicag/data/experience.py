@@ -120,10 +120,10 @@ class GraspExperience:
         return self.grasps[torch.as_tensor(self.indices(split))]
 
     def samples(self, split: str, dtype=None):
-        """The split as a nicag.train.SampleSet: this one cloud and its grasps (float32 by default)."""
+        """The split as a nicag.data.SampleSet: this one cloud and its grasps (float32 by default)."""
         import torch
 
-        from nicag.train import SampleSet
+        from nicag.data.samples import SampleSet
 
         dtype = dtype or torch.float32
         grasps = self.grasps_of(split).to(dtype=dtype)

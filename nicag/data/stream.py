@@ -165,7 +165,7 @@ class StreamPhase:
 
     def seen(self, split: str = "train"):
         """One SampleSet of a training split ('train' or 'val') over experiences 0..index."""
-        from nicag.train import SampleSet
+        from nicag.data.samples import SampleSet
 
         return SampleSet.concat([self.experience(j).samples(split) for j in range(self.index + 1)])
 
@@ -206,7 +206,7 @@ class ExperienceView:
         return len(self._experience.indices(self._split(split)))
 
     def samples(self, split: str, dtype=None):
-        """The split ('train' or 'val') as a nicag.train.SampleSet."""
+        """The split ('train' or 'val') as a nicag.data.SampleSet."""
         return self._experience.samples(self._split(split), dtype)
 
     def grasps(self, split: str):
