@@ -20,7 +20,7 @@ _LAZY = {
 }
 _SUBMODULES = (
     "plugins", "rotations", "errors", "urdf", "geometry", "kinematics", "hand", "grasp", "plotting", "io",
-    "objects", "contact", "sim", "data", "model", "losses", "train", "evaluate", "offline",
+    "objects", "contact", "sim", "data", "model", "losses", "train", "evaluate", "offline", "metrics", "cl",
 )
 
 __all__ = sorted(_LAZY) + ["__version__"]

@@ -38,8 +38,12 @@ def _validate_hand(obj: Any, name: str):
 
 
 def _validate_strategy(obj: Any, name: str):
+    from nicag.cl.template import Strategy
+
     if not isinstance(obj, type):
         raise PluginError(f"strategy plugin {name!r} must be a class, got {type(obj).__name__}")
+    if not issubclass(obj, Strategy):
+        raise PluginError(f"strategy plugin {name!r} ({obj.__name__}) must subclass nicag.cl.Strategy")
     return obj
 
 

@@ -1,0 +1,177 @@
+"""`nicag bench`: methods x buffer sizes x seeds x object orders on one dataset.
+
+A bench folder is one job (nicag.jobs): the dataset and the training settings. Its cells
+(nicag.cl.cell) each live in `cells/<key>/` and write their own results, so a rerun skips
+finished cells, a killed one resumes at its next experience, and a rerun asking for more
+seeds or methods adds cells to the same folder. The tables and figures (nicag.cl.report)
+are made from the cells asked for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from nicag.cl.cell import Cell, run_cell
+from nicag.errors import InputError
+from nicag.train import TrainConfig
+
+METHODS = ("finetune", "offline", "ewc", "si", "er", "er-rm", "ni-wl", "ni-wl-rd", "ni-wl-rm", "ni-wl-rm-kd")
+PAPER_STREAM_GRASPS = 600_000  # about: 278 objects, 60% of over a million grasps for training
+PAPER_BUFFERS = (1000, 5000, 10000)
+
+
+@dataclass(frozen=True)
+class BenchPreset:
+    """What a bench runs. `train` is every experience's training loop (the same for every
+    method); `model` the model preset; `unseen` the adversarial objects of --simulate."""
+
+    methods: tuple = METHODS
+    buffers: tuple = (48, 192)
+    seeds: tuple = (0,)
+    orders: tuple = (0,)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    model: str = "quick"
+    unseen: int = 6
+    grasps_per_object: int = 20
+
+
+BENCH_PRESETS = {
+    # the quick stream has 12 objects of 60 training grasps: 48 and 192 grasps are 4 and
+    # 16 per object (the paper's 1K and 5K are 3.6 and 18 per object of 278); 40 epochs
+    # per experience with patience 5 / 10 stop on validation well before the cap
+    "quick": BenchPreset(train=TrainConfig(epochs=40, batch_size=32, plateau_patience=5, early_stop_patience=10)),
+    # the paper: 150 epochs, batch 512, buffers of 1K, 5K and 10K
+    "paper": BenchPreset(buffers=PAPER_BUFFERS, seeds=(0, 1, 2), orders=(0, 1), train=TrainConfig(), model="paper",
+                         unseen=48),
+}
+
+
+def bench_preset(name: str) -> BenchPreset:
+    if name not in BENCH_PRESETS:
+        raise InputError(f"unknown bench preset {name!r}; presets: {', '.join(BENCH_PRESETS)}")
+    return BENCH_PRESETS[name]
+
+
+def bench_cells(methods, buffers, seeds, orders) -> list[Cell]:
+    """Every cell of the grid; a method without a buffer runs once per seed and order."""
+    from nicag.cl.template import strategy_class
+
+    cells = []
+    for order in orders:
+        for seed in seeds:
+            for method in methods:
+                sizes = buffers if strategy_class(method).uses_memory else (0,)
+                cells.extend(Cell(method, int(b), int(seed), int(order)) for b in sizes)
+    return cells
+
+
+def _check_list(values, what: str, minimum: int) -> tuple:
+    values = tuple(values)
+    if not values:
+        raise InputError(f"give at least one {what}")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+            raise InputError(f"{what} must be integers >= {minimum}, got {v!r}")
+    if len(set(values)) != len(values):
+        raise InputError(f"{what} repeat: {', '.join(map(str, values))}")
+    return values
+
+
+def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=None, seeds=None, orders=None,
+              epochs: int | None = None, params: dict | None = None, simulate: bool = False, workers: int = 1,
+              progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
+    """Run (or finish) a bench into `out_dir`; returns {"cells": [results], "files": [paths]}.
+
+    params: {method: {parameter: value}} overrides of the strategies' defaults (part of the
+    job: a folder holds one setting). workers: cells run in that many processes at once.
+    """
+    from nicag import plugins
+    from nicag.data.storage import open_dataset
+    from nicag.jobs import Job, claim_folder, input_record
+
+    say = say or (lambda message: None)
+    base = bench_preset(preset)
+    methods = tuple(methods or base.methods)
+    for m in methods:
+        plugins.load(plugins.STRATEGIES, m)  # unknown names fail here, before any folder is made
+    buffers = _check_list(buffers or base.buffers, "buffer sizes", 2)
+    seeds = _check_list(seeds if seeds is not None else base.seeds, "seeds", 0)
+    orders = _check_list(orders if orders is not None else base.orders, "orders", 0)
+    params = dict(params or {})
+    unknown = sorted(set(params) - set(methods))
+    if unknown:
+        raise InputError(f"parameters given for methods not in the bench: {', '.join(unknown)}")
+    config = base.train if epochs is None else dataclasses.replace(base.train, epochs=int(epochs))
+    if config.epochs < 1:
+        raise InputError(f"epochs must be at least 1, got {config.epochs}")
+    dataset = open_dataset(data_dir)
+    if len(dataset) < 2:
+        raise InputError(f"{data_dir}: a continual bench needs a stream of at least 2 experiences, "
+                         f"the dataset has {len(dataset)}")
+    train_record = {k: v for k, v in dataclasses.asdict(config).items() if k not in ("augmentation", "seed")}
+    job = Job("nicag bench", inputs={"data": input_record(data_dir, dataset.digest())},
+              options={"preset": preset, "train": train_record, "model": base.model, "params": params})
+    out = Path(out_dir)
+    claim = claim_folder(out, job, restart=restart)
+    cells = bench_cells(methods, buffers, seeds, orders)
+    with claim.writing():
+        results = _run_cells(dataset, Path(data_dir), out, cells, config, base.model, params, workers, progress, say)
+        if simulate:
+            from nicag.cl.simulate import simulate_cells
+
+            results = simulate_cells(dataset, out, results, base.unseen, base.grasps_per_object, workers, progress, say)
+        from nicag.cl.report import write_report
+
+        files = write_report(results, out)
+        (out / "bench.json").write_text(json.dumps({"cells": [c.key for c in cells], "preset": preset,
+                                                    "simulate": simulate}, indent=1))
+    return {"cells": results, "files": [str(f) for f in files]}
+
+
+def _run_cells(dataset, data_dir: Path, out: Path, cells, config, model_preset, params, workers, progress, say):
+    from tqdm.auto import tqdm
+
+    n = len(dataset)
+    todo = [c for c in cells if not (out / "cells" / c.key / "result.json").exists()]
+    if len(todo) < len(cells):
+        say(f"{out}: {len(cells) - len(todo)} of {len(cells)} cells finished before, skipped")
+    bar = tqdm(total=len(todo) * n, desc="bench", unit="experience", disable=not progress, dynamic_ncols=True)
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for cell in todo:
+                bar.set_postfix_str(cell.key)
+                run_cell(dataset, cell, out / "cells" / cell.key, config, model_preset, params.get(cell.method),
+                         progress=lambda i, total: bar.update(1), say=say)
+        else:
+            _run_parallel(data_dir, out, todo, config, model_preset, params, workers, bar, n, say)
+    finally:
+        bar.close()
+    return [json.loads((out / "cells" / c.key / "result.json").read_text()) for c in cells]
+
+
+def _cell_task(data_dir: str, out: str, cell: Cell, config, model_preset, params) -> str:
+    from nicag.data.storage import open_dataset
+
+    run_cell(open_dataset(data_dir), cell, Path(out) / "cells" / cell.key, config, model_preset, params)
+    return cell.key
+
+
+def _run_parallel(data_dir, out, todo, config, model_preset, params, workers, bar, n, say):
+    import multiprocessing
+    from concurrent.futures import as_completed
+
+    from nicag.processes import worker_pool
+
+    context = multiprocessing.get_context("spawn")
+    with worker_pool(min(workers, len(todo)), context) as pool:
+        futures = {pool.submit(_cell_task, str(data_dir), str(out), c, config, model_preset, params.get(c.method)): c
+                   for c in todo}
+        for future in as_completed(futures):
+            key = future.result()
+            bar.update(n)
+            bar.set_postfix_str(f"{key} done")

@@ -1,0 +1,273 @@
+"""The strategy template: one loop over a grasp stream, with named callbacks.
+
+A strategy is a small subclass. Its algorithm lives in short modules beside this one
+(nicag.cl.memory, .regularizers, .distill); the subclass wires them to callbacks and adds
+loss terms through `extra_losses`. Everything else is the same for every strategy:
+
+- each experience starts from the model the previous one ended with;
+- training on an experience is the model's own loop (nicag.train): Adam at `config.lr`,
+  the rate divided by 10 on a plateau of the validation loss, at most `config.epochs`
+  epochs of minibatches of `config.batch_size` from the current experience, early stop,
+  and the weights of the best validation epoch kept. Validation is the current
+  experience's val split (for a strategy that trains on the union: the union's);
+- the optimizer and its schedule are made afresh for every experience, for every strategy
+  (so the learning rate starts at `config.lr` again on each new object);
+- the strategy sees experience i's train and val splits and its own buffer, nothing else
+  (nicag.cl.access).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from typing import Any, Callable
+
+import torch
+
+from nicag.cl.access import StrategyView
+from nicag.cl.callbacks import CALLBACKS, CallbackError, callback_like_names, check_callback_name
+from nicag.errors import InputError
+from nicag.losses import model_loss
+from nicag.train import TrainConfig, evaluate_loss
+
+
+@dataclasses.dataclass(frozen=True)
+class NoParams:
+    """A strategy without parameters."""
+
+
+def coerce_params(cls, params) -> Any:
+    """`params` as an instance of the strategy's Params dataclass (from None, a dict or one)."""
+    if params is None:
+        return cls()
+    if isinstance(params, cls):
+        return params
+    if not isinstance(params, dict):
+        raise InputError(f"strategy parameters must be a dict or {cls.__name__}, got {type(params).__name__}")
+    from nicag._fields import check_field_names
+
+    check_field_names(cls, params)
+    return cls(**params)
+
+
+class Strategy:
+    """The template. Subclasses set `Params` (a frozen dataclass of their tuned defaults),
+    `uses_memory` (they need a buffer size), `trains_on_union` (IID-Offline only), and
+    override callbacks and `extra_losses`.
+
+    model: a nicag.model.GraspCVAE, trained in place. config: nicag.train.TrainConfig
+    (epochs, batch size, learning rate and schedule, loss weights) for every experience.
+    memory_size: the buffer's capacity in grasps (replay strategies). seed: the batches,
+    retrieval and augmentation draws.
+    """
+
+    name = "strategy"  # the registered name; the registry does not need it
+    Params = NoParams
+    uses_memory = False
+    trains_on_union = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for attr in callback_like_names(cls):  # a misspelt callback fails when the class is made
+            check_callback_name(attr, f"{cls.__name__}.{attr}")
+        if not (isinstance(cls.Params, type) and dataclasses.is_dataclass(cls.Params)):
+            raise InputError(f"{cls.__name__}.Params must be a dataclass")
+
+    def __init__(self, model, config: TrainConfig | None = None, params=None, memory_size: int = 0, seed: int = 0):
+        self.model = model
+        self.config = config or TrainConfig()
+        self.params = coerce_params(self.Params, params)
+        if isinstance(memory_size, bool) or not isinstance(memory_size, int) or memory_size < 0:
+            raise InputError(f"memory_size must be a non-negative integer, got {memory_size!r}")
+        if self.uses_memory and memory_size < 2:
+            raise InputError(f"strategy {self.name!r} replays from a buffer: give it memory_size >= 2 grasps")
+        self.memory_size = memory_size
+        self.seed = int(seed)
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.kinematics = model.hand.kinematics(dtype=torch.float32)
+        self._plugins: list = []
+        self._extra_callbacks: dict[str, list[Callable]] = {name: [] for name in CALLBACKS}
+        # what callbacks read: set by the loop as it goes
+        self.view: StrategyView | None = None
+        self.experience_index = -1
+        self.epoch = -1
+        self.batch = None
+        self.losses: dict[str, torch.Tensor] = {}
+        self.history: list[dict] = []  # one record per epoch of the current experience
+        self.fired: list[str] | None = None  # set to [] to record every callback fired (tests)
+
+    # ---- callbacks ----------------------------------------------------------------------------
+    def add_plugin(self, plugin) -> None:
+        """Call `plugin.<callback>(strategy)` at every callback it defines."""
+        for attr in callback_like_names(plugin):
+            check_callback_name(attr, f"{type(plugin).__name__}.{attr}")
+        self._plugins.append(plugin)
+
+    def on(self, name: str, function: Callable) -> None:
+        """Call `function(strategy)` at callback `name`."""
+        self._extra_callbacks[check_callback_name(name)].append(function)
+
+    def _fire(self, name: str) -> None:
+        if name not in self._extra_callbacks:
+            raise CallbackError(f"the template fired {name!r}, which is not a callback")
+        if self.fired is not None:
+            self.fired.append(name)
+        getattr(self, name)()
+        for plugin in self._plugins:
+            method = getattr(plugin, name, None)
+            if method is not None:
+                method(self)
+        for function in self._extra_callbacks[name]:
+            function(self)
+
+    # the callbacks: no-ops here, overridden by strategies
+    def before_training(self): pass
+    def before_experience(self): pass
+    def before_epoch(self): pass
+    def before_minibatch(self): pass
+    def before_backward(self): pass
+    def after_update(self): pass
+    def after_minibatch(self): pass
+    def after_epoch(self): pass
+    def after_experience(self): pass
+    def before_evaluation(self): pass
+    def after_evaluation(self): pass
+    def after_training(self): pass
+
+    # ---- what a strategy trains on and adds ---------------------------------------------------
+    def training_samples(self):
+        """The SampleSet trained on in this phase: the current experience's train split."""
+        return self.view.union("train") if self.trains_on_union else self.view.train()
+
+    def validation_samples(self):
+        return self.view.union("val") if self.trains_on_union else self.view.val()
+
+    def extra_losses(self, batch) -> dict[str, torch.Tensor]:
+        """Loss terms (scalars) added to the minibatch's mean grasp loss: replay,
+        distillation, penalties. Named, so that logs show each."""
+        return {}
+
+    def batch_loss(self, samples, sample: bool | None = None) -> torch.Tensor:
+        """Per-sample grasp loss of `samples` under the current model (nicag.losses)."""
+        return model_loss(self.model, self.kinematics, samples.points, samples.grasps, samples.object_index,
+                          self.config.weights, sample=sample).total
+
+    # ---- state for checkpoints -----------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything a resumed run needs besides the model: the strategy's own state
+        (`strategy_state`), the template's generator and torch's global RNG."""
+        return {"strategy": self.strategy_state(), "generator": self.generator.get_state(),
+                "torch_rng": torch.get_rng_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.load_strategy_state(state["strategy"])
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+
+    def strategy_state(self) -> dict:
+        """Buffer, regularizer state...: overridden by strategies that have any."""
+        return {}
+
+    def load_strategy_state(self, state: dict) -> None:
+        pass
+
+    # ---- the loop ------------------------------------------------------------------------------
+    def train_stream(self, stream, evaluate: Callable[[int], Any] | None = None, start: int = 0,
+                     after_each: Callable[[int], None] | None = None, progress: Callable[[int], None] | None = None):
+        """Learn the experiences of `stream` from index `start` on, in order.
+
+        After each experience i: `evaluate(i)` (between before_ and after_evaluation; its
+        result is kept in `self.evaluation`), then `after_each(i)` (a checkpoint), then
+        `progress(i)`. Returns self.
+        """
+        self._fire("before_training")
+        for i in range(start, len(stream)):
+            self.train_phase(stream.phase(i))
+            if evaluate is not None:
+                self._fire("before_evaluation")
+                self.evaluation = evaluate(i)
+                self._fire("after_evaluation")
+            if after_each is not None:
+                after_each(i)
+            if progress is not None:
+                progress(i)
+        self._fire("after_training")
+        return self
+
+    def train_phase(self, phase) -> list[dict]:
+        """Learn one experience (a nicag.data.StreamPhase); returns its epoch records."""
+        with phase:
+            self.view = StrategyView(phase, self.name, self.trains_on_union)
+            self.experience_index = phase.index
+            self._fire("before_experience")
+            self.history = self._fit(self.training_samples(), self.validation_samples())
+            self._fire("after_experience")
+        self.view = None
+        return self.history
+
+    def _fit(self, train, val) -> list[dict]:
+        config, model = self.config, self.model
+        if len(train) == 0:
+            raise InputError(f"experience {self.view.name!r} has no training grasps")
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
+        best, best_state, stale, history = math.inf, None, 0, []
+        for epoch in range(config.epochs):
+            if stale >= config.early_stop_patience:
+                break
+            self.epoch = epoch
+            self._fire("before_epoch")
+            model.train()
+            totals: dict[str, float] = {}
+            steps = 0
+            for batch in train.batches(config.batch_size, self.generator):
+                self.batch = batch
+                self._fire("before_minibatch")
+                losses = {"current": self.batch_loss(batch).mean()}
+                losses.update(self.extra_losses(batch))
+                self.losses = losses
+                self._fire("before_backward")
+                optimizer.zero_grad(set_to_none=True)
+                sum(losses.values()).backward()
+                optimizer.step()
+                self._fire("after_update")
+                self._fire("after_minibatch")
+                for key, value in losses.items():
+                    totals[key] = totals.get(key, 0.0) + float(value.detach())
+                steps += 1
+            record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"],
+                      **{f"train_{k}": v / steps for k, v in totals.items()}}
+            monitored = record["train_current"]
+            if len(val):
+                monitored = float(evaluate_loss(model, self.kinematics, val, config.weights).total.mean())
+                record["val_loss"] = monitored
+            scheduler.step(monitored)
+            history.append(record)
+            if monitored < best - 1e-9:
+                best, best_state, stale = monitored, copy.deepcopy(model.state_dict()), 0
+            else:
+                stale += 1
+            self._fire("after_epoch")
+        if best_state is not None:
+            model.load_state_dict(best_state)
+        self.batch, self.losses = None, {}
+        return history
+
+
+def make_strategy(name: str, model, config: TrainConfig | None = None, params=None, memory_size: int = 0,
+                  seed: int = 0) -> Strategy:
+    """The strategy registered as `name` in the nicag.strategies entry-point group."""
+    from nicag.plugins import STRATEGIES, load
+
+    cls = load(STRATEGIES, name)
+    strategy = cls(model, config, params=params, memory_size=memory_size, seed=seed)
+    strategy.name = name
+    return strategy
+
+
+def strategy_class(name: str) -> type:
+    from nicag.plugins import STRATEGIES, load
+
+    return load(STRATEGIES, name)

@@ -1,0 +1,44 @@
+"""Experience replay with reservoir sampling (ER) and with rainbow memory (ER-RM)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from nicag.cl.memory import rainbow_select, reservoir_update, uncertainty_scores
+from nicag.cl.replay import ReplayStrategy
+
+
+@dataclass(frozen=True)
+class ERParams:
+    lambda_replay: float = 0.5  # Table 1
+    augment: bool = False  # ER replays its samples as stored
+
+
+class ER(ReplayStrategy):
+    """Reservoir buffer, random retrieval, replayed with weight lambda_replay."""
+
+    Params = ERParams
+
+    def update_memory(self):
+        reservoir_update(self.memory, self.view.train(), self.view.name, self.experience_index, self.generator)
+
+
+@dataclass(frozen=True)
+class ERRMParams:
+    lambda_replay: float = 0.5  # Table 1
+    augment: bool = True  # rainbow memory trains on augmented memory samples
+    perturbations: int = 6  # T, the perturbed copies each uncertainty is measured over
+
+
+class ERRM(ReplayStrategy):
+    """Rainbow memory: the buffer spans each object's uncertainty range; retrieved
+    samples augmented and replayed."""
+
+    Params = ERRMParams
+
+    def update_memory(self):
+        pool = self.current_pool()
+        uncertainty = uncertainty_scores(self.model, self.kinematics, pool.samples, self.config.weights,
+                                         self.generator, self.params.perturbations)
+        keep = rainbow_select(uncertainty, pool.samples.object_index, self.memory.capacity, self.generator)
+        self.memory.keep(pool, keep, score=uncertainty[keep])
