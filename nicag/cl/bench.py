@@ -106,6 +106,10 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     unknown = sorted(set(params) - set(methods))
     if unknown:
         raise InputError(f"parameters given for methods not in the bench: {', '.join(unknown)}")
+    from nicag.cl.template import coerce_params, strategy_class
+
+    for method, given in params.items():
+        coerce_params(strategy_class(method).Params, given)  # a misspelt parameter fails before any folder is made
     config = base.train if epochs is None else dataclasses.replace(base.train, epochs=int(epochs))
     if config.epochs < 1:
         raise InputError(f"epochs must be at least 1, got {config.epochs}")
@@ -128,8 +132,10 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
         from nicag.cl.report import write_report
 
         files = write_report(results, out)
-        (out / "bench.json").write_text(json.dumps({"cells": [c.key for c in cells], "preset": preset,
-                                                    "simulate": simulate}, indent=1))
+        from nicag.io import write_text_atomic
+
+        write_text_atomic(out / "bench.json", json.dumps({"cells": [c.key for c in cells], "preset": preset,
+                                                          "simulate": simulate}, indent=1))
     return {"cells": results, "files": [str(f) for f in files]}
 
 

@@ -1,0 +1,105 @@
+"""`nicag bench` on a small imported dataset: files, skipped cells, a killed run resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+import trimesh
+
+from nicag.cl.bench import run_bench
+from nicag.data.importer import import_grasps
+from nicag.evaluate import random_wrist_grasps
+from nicag.objects import as_object
+
+
+@pytest.fixture(scope="module")
+def stream_data(tmp_path_factory, dlr):
+    path = tmp_path_factory.mktemp("bench") / "data"
+    shapes = (trimesh.creation.cylinder(radius=0.035, height=0.12), trimesh.creation.box(extents=(0.05, 0.07, 0.1)),
+              trimesh.creation.icosphere(radius=0.04))
+    for k, mesh in enumerate(shapes):
+        obj = as_object(mesh, name=f"shape_{k}", center=True)
+        g = random_wrist_grasps(dlr, obj, 25, seed=k)
+        import_grasps(path, dlr, obj, g.t.numpy(), g.q.numpy(), g.theta.numpy(), points=128)
+    return path
+
+
+def run(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "nicag.cli.main", *args], capture_output=True, text=True, **kwargs)
+
+
+def test_bench_writes_matrices_tables_and_figures_and_skips_finished_cells(stream_data, tmp_path):
+    out = tmp_path / "bench"
+    messages = []
+    first = run_bench(stream_data, out, methods=["finetune", "er", "ni-wl-rm-kd"], buffers=[8, 16], epochs=2,
+                      progress=False, say=messages.append)
+    keys = sorted(r["key"] for r in first["cells"])
+    assert keys == ["er_m16_s0_o0", "er_m8_s0_o0", "finetune_m0_s0_o0", "ni-wl-rm-kd_m16_s0_o0", "ni-wl-rm-kd_m8_s0_o0"]
+    for name in ("loss_matrices.json", "loss_matrices.csv", "table2.md", "table2.csv", "table3.md", "table3.csv",
+                 "average_loss.png", "forgetting.png", "average_loss_rotated.png", "forgetting_rotated.png", "job.json"):
+        assert (out / name).is_file(), name
+    for result in first["cells"]:
+        R = result["R"]["plain"]
+        assert len(R) == 3 and all(R[i][j] is not None for i in range(3) for j in range(i + 1))
+        assert all(R[i][j] is None for i in range(3) for j in range(i + 1, 3))
+        assert result["R"]["rotated"] != R  # the rotated test sets are other numbers
+        assert (out / "cells" / result["key"] / "model.pt").is_file()
+        assert not (out / "cells" / result["key"] / "checkpoint.pt").exists()
+    table = (out / "table2.md").read_text()
+    assert "NI-WL-RM-KD" in table and "Fine-tune" in table
+    again = run_bench(stream_data, out, methods=["finetune", "er", "ni-wl-rm-kd"], buffers=[8, 16], epochs=2,
+                      progress=False, say=messages.append)
+    assert any("5 of 5 cells finished before" in m for m in messages)
+    assert [r["R"] for r in again["cells"]] == [r["R"] for r in first["cells"]]
+    refused = run("bench", "--data", str(stream_data), "--out", str(out), "--methods", "finetune", "--epochs", "3",
+                  "--quiet")
+    assert refused.returncode == 1 and "epochs" in refused.stderr and "Traceback" not in refused.stderr
+
+
+@pytest.mark.slow
+def test_a_killed_bench_resumes_and_ends_bit_identical(stream_data, tmp_path):
+    args = ["bench", "--data", str(stream_data), "--methods", "ni-wl-rm-kd", "--buffers", "8", "--epochs", "4",
+            "--quiet"]
+    whole = run(*args, "--out", str(tmp_path / "whole"))
+    assert whole.returncode == 0, whole.stderr
+    cell = tmp_path / "killed" / "cells" / "ni-wl-rm-kd_m8_s0_o0"
+    process = subprocess.Popen([sys.executable, "-m", "nicag.cli.main", *args, "--out", str(tmp_path / "killed")],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not (cell / "checkpoint.pt").exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert process.poll() is None, "the bench ended before it could be killed"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert not (cell / "result.json").exists()
+    resumed = run(*args, "--out", str(tmp_path / "killed"))
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resuming at experience" in resumed.stderr
+    a = json.loads((tmp_path / "whole" / "cells" / cell.name / "result.json").read_text())
+    b = json.loads((cell / "result.json").read_text())
+    assert a["R"] == b["R"] and a["table3"] == b["table3"]
+    from nicag.model import load_checkpoint
+
+    wa = load_checkpoint(tmp_path / "whole" / "cells" / cell.name / "model.pt").state_dict()
+    wb = load_checkpoint(cell / "model.pt").state_dict()
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_bench_input_errors_are_one_line(stream_data, tmp_path):
+    unknown = run("bench", "--data", str(stream_data), "--out", str(tmp_path / "b"), "--methods", "er-mr", "--quiet")
+    assert unknown.returncode == 1 and "er-mr" in unknown.stderr and "Traceback" not in unknown.stderr
+    assert not (tmp_path / "b").exists()
+    bad_set = run("bench", "--data", str(stream_data), "--out", str(tmp_path / "b"), "--set", "lambda=1")
+    assert bad_set.returncode == 2 and "METHOD.PARAM=VALUE" in bad_set.stderr
+    wrong_param = run("bench", "--data", str(stream_data), "--out", str(tmp_path / "c"), "--methods", "er",
+                      "--set", "er.lambda_replayy=1", "--epochs", "1", "--quiet")
+    assert wrong_param.returncode == 1 and "lambda_replayy" in wrong_param.stderr
+    missing = run("bench", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "d"), "--quiet")
+    assert missing.returncode == 1 and "nowhere" in missing.stderr
