@@ -21,6 +21,7 @@ import torch
 from nicag.cl.memory import (STRONG, WEAK, diverse_strongly_learned, learnability_scores, rainbow_select,
                              uncertainty_scores, weakly_learned)
 from nicag.cl.replay import DISTILL, REPLAY, ReplayStrategy, Retrieval
+from nicag.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,15 @@ class NIKDParams:
     # "nicag": Table 1's weights carried over to nicag's loss scale; "paper": literal (nicag.cl.distill)
     loss_scale: str = "nicag"
     augment: bool = True
+
+    def __post_init__(self):
+        from nicag.cl.distill import SCALES
+
+        if self.loss_scale not in SCALES:
+            raise InputError(f"loss_scale must be one of {', '.join(SCALES)}, got {self.loss_scale!r}")
+        for name in ("lambda_replay", "lambda_kl", "lambda_theta", "lambda_v"):
+            if not getattr(self, name) >= 0:
+                raise InputError(f"{name} must not be negative, got {getattr(self, name)!r}")
 
 
 class _WeaklyLearned(ReplayStrategy):

@@ -38,13 +38,19 @@ class BenchPreset:
     model: str = "quick"
     unseen: int = 6
     grasps_per_object: int = 20
+    # points per object cloud the model sees (each cloud thinned to a fixed random subset);
+    # None keeps the dataset's
+    points: int | None = None
 
 
 BENCH_PRESETS = {
     # the quick stream has 12 objects of 60 training grasps: 48 and 192 grasps are 4 and
-    # 16 per object (the paper's 1K and 5K are 3.6 and 18 per object of 278); 40 epochs
-    # per experience with patience 5 / 10 stop on validation well before the cap
-    "quick": BenchPreset(train=TrainConfig(epochs=40, batch_size=32, plateau_patience=5, early_stop_patience=10)),
+    # 16 per object (the paper's 1K and 5K are 3.6 and 18 per object of 278). A model
+    # trained from scratch on one object's 60 grasps spends about 150 epochs of batches of
+    # 32 near the mean grasp before it learns (docs/continual.md): patience 30 / 60 lets it
+    # leave; 256-point clouds make each step about a third as costly as 1024 do
+    "quick": BenchPreset(train=TrainConfig(epochs=150, batch_size=32, plateau_patience=30, early_stop_patience=60),
+                         points=256),
     # the paper: 150 epochs, batch 512, buffers of 1K, 5K and 10K
     "paper": BenchPreset(buffers=PAPER_BUFFERS, seeds=(0, 1, 2), orders=(0, 1), train=TrainConfig(), model="paper",
                          unseen=48),
@@ -83,7 +89,7 @@ def _check_list(values, what: str, minimum: int) -> tuple:
 
 
 def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=None, seeds=None, orders=None,
-              epochs: int | None = None, params: dict | None = None, simulate: bool = False, workers: int = 1,
+              epochs: int | None = None, batch_size: int | None = None, params: dict | None = None, simulate: bool = False, workers: int = 1,
               progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
     """Run (or finish) a bench into `out_dir`; returns {"cells": [results], "files": [paths]}.
 
@@ -110,25 +116,30 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
 
     for method, given in params.items():
         coerce_params(strategy_class(method).Params, given)  # a misspelt parameter fails before any folder is made
-    config = base.train if epochs is None else dataclasses.replace(base.train, epochs=int(epochs))
-    if config.epochs < 1:
-        raise InputError(f"epochs must be at least 1, got {config.epochs}")
+    config = base.train
+    for name, value in (("epochs", epochs), ("batch_size", batch_size)):
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{name} must be a positive integer, got {value!r}")
+            config = dataclasses.replace(config, **{name: value})
     dataset = open_dataset(data_dir)
     if len(dataset) < 2:
         raise InputError(f"{data_dir}: a continual bench needs a stream of at least 2 experiences, "
                          f"the dataset has {len(dataset)}")
     train_record = {k: v for k, v in dataclasses.asdict(config).items() if k not in ("augmentation", "seed")}
     job = Job("nicag bench", inputs={"data": input_record(data_dir, dataset.digest())},
-              options={"preset": preset, "train": train_record, "model": base.model, "params": params})
+              options={"preset": preset, "train": train_record, "model": base.model, "points": base.points,
+                       "params": params})
     out = Path(out_dir)
     claim = claim_folder(out, job, restart=restart)
     cells = bench_cells(methods, buffers, seeds, orders)
     with claim.writing():
-        results = _run_cells(dataset, Path(data_dir), out, cells, config, base.model, params, workers, progress, say)
+        results = _run_cells(dataset, Path(data_dir), out, cells, config, (base.model, base.points), params, workers,
+                             progress, say)
         if simulate:
             from nicag.cl.simulate import simulate_cells
 
-            results = simulate_cells(dataset, out, results, base.unseen, base.grasps_per_object, workers, progress, say)
+            results = simulate_cells(dataset, out, results, base.unseen, base.grasps_per_object, progress)
         from nicag.cl.report import write_report
 
         files = write_report(results, out)

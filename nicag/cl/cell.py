@@ -66,11 +66,12 @@ def _matrix(rows: list[list[float]], n: int) -> list[list[float | None]]:
             for row in rows] + [[None] * n for _ in range(n - len(rows))]
 
 
-def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset: str = "quick", params=None,
+def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset="quick", params=None,
              progress=None, say=None) -> dict:
     """Train and measure one cell into `folder`; resumes from its checkpoint; returns the result.
 
-    config: the nicag.train.TrainConfig of every experience. progress(i, n) is called after
+    config: the nicag.train.TrainConfig of every experience. model_preset: a model preset
+    name, or (name, points) to thin every cloud to that many points. progress(i, n) is called after
     each experience; say(message) is told where a cell resumes.
     """
     from nicag.cl.template import make_strategy
@@ -87,12 +88,13 @@ def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset: str 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the same arithmetic in every process: resumed runs end bit-identical
     try:
-        stream = dataset.stream(seed=cell.order if cell.order else None)
+        preset, points = model_preset if isinstance(model_preset, tuple) else (model_preset, None)
+        stream = dataset.stream(seed=cell.order if cell.order else None, points=points)
         n = len(stream)
         if n == 0:
             raise InputError("the dataset has no experiences")
         torch.manual_seed(cell.seed)
-        model = GraspCVAE(dataset.hand(), make_model_config(model_preset, num_points=dataset.points or 1024))
+        model = GraspCVAE(dataset.hand(), make_model_config(preset, num_points=points or dataset.points or 1024))
         config = dataclasses.replace(config, seed=cell.seed)
         strategy = make_strategy(cell.method, model, config, params=params, memory_size=cell.buffer, seed=cell.seed)
         kinematics = strategy.kinematics

@@ -77,17 +77,20 @@ class MemoryBuffer:
     def part_index(self, part: int | None) -> torch.Tensor:
         return torch.arange(len(self)) if part is None else torch.nonzero(self.part == part).flatten()
 
-    def retrieve(self, n: int, generator: torch.Generator, part: int | None = None) -> SampleSet | None:
-        """n stored grasps (of one part) at random, without repeats where there are enough;
-        None when that part is empty."""
+    def draw(self, n: int, generator: torch.Generator, part: int | None = None) -> torch.Tensor | None:
+        """Indices of n stored grasps (of one part) at random, without repeats where there
+        are enough; None when that part is empty."""
         index = self.part_index(part)
         if len(index) == 0 or n < 1:
             return None
         if len(index) >= n:
-            pick = index[torch.randperm(len(index), generator=generator)[:n]]
-        else:
-            pick = index[torch.randint(len(index), (n,), generator=generator)]
-        return self.samples(pick)
+            return index[torch.randperm(len(index), generator=generator)[:n]]
+        return index[torch.randint(len(index), (n,), generator=generator)]
+
+    def retrieve(self, n: int, generator: torch.Generator, part: int | None = None) -> SampleSet | None:
+        """n stored grasps (of one part) at random (`draw`) as a SampleSet; None when empty."""
+        index = self.draw(n, generator, part)
+        return None if index is None else self.samples(index)
 
     def pool_with(self, samples: SampleSet | None = None, name: str | None = None, experience: int = -1) -> Pool:
         """The buffer's grasps followed by `samples` of object `name` (the current

@@ -6,8 +6,8 @@ buffer at random, split over the buffer's parts as `retrieval()` says (|B| / 2 w
 |B| / 2 strongly learned for the two-part memories; |B| from a one-part memory), so every
 replay method sees the same number of replayed grasps per step. Each retrieved set is
 augmented (jitter, point dropout, a random rotation of cloud and grasp together) when the
-strategy's `augment` is set, then either replayed (its grasp loss, times lambda_replay) or
-distilled against the previous model (nicag.cl.distill). The buffer is updated once, after
+strategy's `augment` is set, then either replayed (lambda_replay times the mean grasp loss
+over every replayed grasp of the step) or distilled against the previous model (nicag.cl.distill). The buffer is updated once, after
 each experience, by the strategy's `update_memory`.
 """
 
@@ -66,22 +66,45 @@ class ReplayStrategy(Strategy):
         self.model.eval()
         self.update_memory()
 
-    def extra_losses(self, batch) -> dict[str, torch.Tensor]:
+    def minibatch_losses(self, batch) -> dict[str, torch.Tensor]:
+        """Eq. 7 for one minibatch: the current batch and every replayed grasp in one model
+        call (each cloud encoded once), the distilled grasps in a second."""
+        from nicag.data.samples import SampleSet
+
+        retrieved = self.retrieve(len(batch))
+        replayed = [s for use, s in retrieved if use == REPLAY]
+        distilled = [s for use, s in retrieved if use == DISTILL]
+        together = SampleSet.concat([batch, *replayed]) if replayed else batch
+        loss = self.batch_loss(together)
+        out = {"current": loss[:len(batch)].mean()}
+        if replayed:  # one mean over every replayed grasp: two replayed halves weigh as one ER batch
+            out["replay"] = self.params.lambda_replay * loss[len(batch):].mean()
+        if distilled and self.previous is not None:
+            out.update(distillation_loss(self.model, self.previous, self.kinematics, SampleSet.concat(distilled),
+                                         self.kd_weights()))
+        return out
+
+    def retrieve(self, count: int) -> list[tuple[str, object]]:
+        """(use, SampleSet) for each share of `retrieval()` that the buffer can fill, drawn
+        at random, then augmented together (one draw per object cloud) when `augment` is set."""
+        from nicag.data.samples import SampleSet
+
         if len(self.memory) == 0:
-            return {}
-        out = {}
+            return []
+        picks = []
         for r in self.retrieval():
-            count = max(1, int(round(r.share * len(batch))))
-            samples = self.memory.retrieve(count, self.generator, r.part)
-            if samples is None or (r.use == DISTILL and self.previous is None):
-                continue
-            if self.params.augment:
-                samples = RETRIEVAL_AUGMENTATION(samples, self.generator)
-            if r.use == REPLAY:
-                key = "replay" if r.part is None else f"replay_{'weak' if r.part == 0 else 'strong'}"
-                out[key] = out.get(key, 0) + self.params.lambda_replay * self.batch_loss(samples).mean()
-            else:
-                out.update(distillation_loss(self.model, self.previous, self.kinematics, samples, self.kd_weights()))
+            index = self.memory.draw(max(1, int(round(r.share * count))), self.generator, r.part)
+            if index is not None:
+                picks.append((r.use, index))
+        if not picks:
+            return []
+        union = self.memory.samples(torch.cat([index for _, index in picks]))
+        if self.params.augment:
+            union = RETRIEVAL_AUGMENTATION(union, self.generator)
+        out, start = [], 0
+        for use, index in picks:
+            out.append((use, union.subset(torch.arange(start, start + len(index)))))
+            start += len(index)
         return out
 
     def kd_weights(self):

@@ -17,7 +17,7 @@ def unseen_objects(count: int):
     return list(load_object_set("adversarial", n=int(count), seed=UNSEEN_SEED)) if count else []
 
 
-def simulate_model(model, dataset, objects_seen, objects_unseen, n: int, seed: int = 0) -> dict:
+def simulate_model(model, objects_seen, objects_unseen, n: int, seed: int = 0) -> dict:
     """{"seen": summary, "unseen": summary, "per_object": [...]} for one model."""
     from nicag.evaluate import evaluate_grasps, summarize
     from nicag.model.generate import generate_grasps
@@ -35,8 +35,7 @@ def simulate_model(model, dataset, objects_seen, objects_unseen, n: int, seed: i
     return out
 
 
-def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int, workers: int, progress: bool,
-                   say) -> list[dict]:
+def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int, progress: bool) -> list[dict]:
     """Add "simulation" to every cell result that lacks it (kept in the cell's folder)."""
     from tqdm.auto import tqdm
 
@@ -51,6 +50,6 @@ def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int,
     for result in tqdm(todo, desc="simulate", unit="model", disable=not progress, dynamic_ncols=True):
         folder = out / "cells" / result["key"]
         model = load_checkpoint(folder / "model.pt")
-        result["simulation"] = simulate_model(model, dataset, seen, others, n, seed=result["cell"]["seed"])
+        result["simulation"] = simulate_model(model, seen, others, n, seed=result["cell"]["seed"])
         write_text_atomic(folder / "result.json", json.dumps(result, indent=1))
     return results

@@ -5,7 +5,8 @@ A strategy is a small subclass. Its algorithm lives in short modules beside this
 loss terms through `extra_losses`. Everything else is the same for every strategy:
 
 - each experience starts from the model the previous one ended with;
-- training on an experience is the model's own loop (nicag.train): Adam at `config.lr`,
+- training on an experience follows the model's own loop (nicag.train.train_model, without
+  its augmentation and weight averaging, which no strategy uses): Adam at `config.lr`,
   the rate divided by 10 on a plateau of the validation loss, at most `config.epochs`
   epochs of minibatches of `config.batch_size` from the current experience, early stop,
   and the weights of the best validation epoch kept. Validation is the current
@@ -81,7 +82,7 @@ class Strategy:
         if isinstance(memory_size, bool) or not isinstance(memory_size, int) or memory_size < 0:
             raise InputError(f"memory_size must be a non-negative integer, got {memory_size!r}")
         if self.uses_memory and memory_size < 2:
-            raise InputError(f"strategy {self.name!r} replays from a buffer: give it memory_size >= 2 grasps")
+            raise InputError(f"strategy {type(self).__name__} replays from a buffer: give it memory_size >= 2 grasps")
         self.memory_size = memory_size
         self.seed = int(seed)
         self.generator = torch.Generator().manual_seed(self.seed)
@@ -143,6 +144,11 @@ class Strategy:
     def validation_samples(self):
         return self.view.union("val") if self.trains_on_union else self.view.val()
 
+    def minibatch_losses(self, batch) -> dict[str, torch.Tensor]:
+        """The named terms minimised on one minibatch: "current" (its mean grasp loss) and
+        `extra_losses`. A strategy may override it to score several sets in one model call."""
+        return {"current": self.batch_loss(batch).mean(), **self.extra_losses(batch)}
+
     def extra_losses(self, batch) -> dict[str, torch.Tensor]:
         """Loss terms (scalars) added to the minibatch's mean grasp loss: replay,
         distillation, penalties. Named, so that logs show each."""
@@ -201,7 +207,7 @@ class Strategy:
             self.view = StrategyView(phase, self.name, self.trains_on_union)
             self.experience_index = phase.index
             self._fire("before_experience")
-            self.history = self._fit(self.training_samples(), self.validation_samples())
+            self._fit(self.training_samples(), self.validation_samples())
             self._fire("after_experience")
         self.view = None
         return self.history
@@ -210,10 +216,12 @@ class Strategy:
         config, model = self.config, self.model
         if len(train) == 0:
             raise InputError(f"experience {self.view.name!r} has no training grasps")
-        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        # foreach: one fused update over all tensors, a third of a small model's step on a CPU
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, foreach=True)
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
-        best, best_state, stale, history = math.inf, None, 0, []
+        best, best_state, stale = math.inf, None, 0
+        history = self.history = []  # filled as the epochs end
         for epoch in range(config.epochs):
             if stale >= config.early_stop_patience:
                 break
@@ -225,9 +233,7 @@ class Strategy:
             for batch in train.batches(config.batch_size, self.generator):
                 self.batch = batch
                 self._fire("before_minibatch")
-                losses = {"current": self.batch_loss(batch).mean()}
-                losses.update(self.extra_losses(batch))
-                self.losses = losses
+                losses = self.losses = self.minibatch_losses(batch)
                 self._fire("before_backward")
                 optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()

@@ -57,8 +57,10 @@ def add_parser(sub) -> None:
     p.add_argument("--orders", type=_int_list, metavar="K,L",
                    help="object orders: 0 is the dataset's, k > 0 that order shuffled with seed k (default: the preset's)")
     p.add_argument("--epochs", type=count, metavar="N", help="epochs per experience at most (default: the preset's)")
+    p.add_argument("--batch-size", type=count, metavar="B", help="minibatch size of every method (default: the preset's)")
     p.add_argument("--set", dest="settings", type=_setting, action="append", default=[], metavar="METHOD.PARAM=VALUE",
-                   help="override a strategy parameter, e.g. ni-wl-rm-kd.loss_scale=paper (repeatable)")
+                   help="override a strategy parameter, e.g. ni-wl-rm-kd.loss_scale=paper (repeatable; default: none, "
+                        "every strategy at its Table 1 defaults)")
     p.add_argument("--simulate", action="store_true",
                    help="also judge each final model's grasps in simulation (seen and unseen objects)")
     p.add_argument("--workers", type=count, default=1, metavar="N", help="cells run in N processes at once (default 1)")
@@ -74,7 +76,7 @@ def run_bench_command(args) -> int:
     for method, param, value in args.settings:
         params.setdefault(method, {})[param] = value
     out = run_bench(args.data, args.out, preset=args.preset, methods=args.methods, buffers=args.buffers,
-                    seeds=args.seeds, orders=args.orders, epochs=args.epochs, params=params, simulate=args.simulate,
+                    seeds=args.seeds, orders=args.orders, epochs=args.epochs, batch_size=args.batch_size, params=params, simulate=args.simulate,
                     workers=args.workers, progress=not args.quiet, restart=args.restart,
                     say=lambda message: print(message, file=sys.stderr))
     from nicag.cl.report import table2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -108,6 +109,17 @@ class GraspExperience:
     def __repr__(self) -> str:
         counts = ", ".join(f"{s} {int((self.split == k).sum())}" for k, s in enumerate(SPLITS))
         return f"GraspExperience({self.name!r}, {len(self)} grasps: {counts}; {len(self.points)} points)"
+
+    def with_points(self, count: int) -> "GraspExperience":
+        """A copy whose cloud is `count` of this cloud's points, a random subset fixed by the
+        experience's seed (an even sample of the surface stays an even sample); the same
+        experience when it has that many or fewer."""
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise InputError(f"experience {self.name!r}: a cloud needs a positive number of points, got {count!r}")
+        if count >= len(self.points):
+            return self
+        keep = np.sort(np.random.default_rng([int(self.seed), 2]).permutation(len(self.points))[:int(count)])
+        return dataclasses.replace(self, points=self.points[keep])
 
     def indices(self, split: str) -> np.ndarray:
         """Indices of the grasps in a split ('train', 'val' or 'test'), ascending."""

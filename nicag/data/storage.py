@@ -358,11 +358,12 @@ class GraspDataset:
             verify(path, sha256_file(path), entry.get("sha256"), DatasetError, "the manifest's")
         return read_experience(path, self.dof, self._couplings, name, self.points or None)
 
-    def stream(self, seed: int | None = None):
-        """The GraspStream of the dataset: recorded order, or that order shuffled by `seed`."""
+    def stream(self, seed: int | None = None, points: int | None = None):
+        """The GraspStream of the dataset: recorded order, or that order shuffled by `seed`;
+        with `points`, every cloud thinned to that many of its points (GraspExperience.with_points)."""
         from nicag.data.stream import GraspStream
 
-        return GraspStream([(name, _Loader(self, name)) for name in self.order], seed=seed)
+        return GraspStream([(name, _Loader(self, name, points)) for name in self.order], seed=seed)
 
     def sim_config(self):
         """The SimConfig the grasps were judged with (defaults when none is recorded)."""
@@ -405,11 +406,12 @@ class GraspDataset:
 class _Loader:
     """A picklable `lambda: dataset.experience(name)`."""
 
-    def __init__(self, dataset: GraspDataset, name: str):
-        self.dataset, self.name = dataset, name
+    def __init__(self, dataset: GraspDataset, name: str, points: int | None = None):
+        self.dataset, self.name, self.points = dataset, name, points
 
     def __call__(self) -> GraspExperience:
-        return self.dataset.experience(self.name)
+        experience = self.dataset.experience(self.name)
+        return experience if self.points is None else experience.with_points(self.points)
 
 
 def open_dataset(path: str | Path, verify: bool = True) -> GraspDataset:
