@@ -65,3 +65,15 @@ def test_the_stored_mesh_becomes_the_object(dlr):
     obj = e.object()
     assert obj.name == e.name and obj.density == 500.0
     assert np.array_equal(obj.mesh.vertices, e.mesh_vertices)
+
+
+def test_with_points_thins_the_cloud_to_a_fixed_subset(dlr):
+    experience = fake_experience(dlr, m=10, n_points=64)
+    thin = experience.with_points(16)
+    assert thin.points.shape == (16, 3) and thin.name == experience.name and len(thin) == len(experience)
+    rows = {tuple(p) for p in experience.points.tolist()}
+    assert all(tuple(p) in rows for p in thin.points.tolist())  # a subset, not new points
+    assert np.array_equal(thin.points, experience.with_points(16).points)  # fixed by the experience's seed
+    assert experience.with_points(64) is experience and experience.with_points(100) is experience
+    with pytest.raises(InputError, match="positive number of points"):
+        experience.with_points(0)
