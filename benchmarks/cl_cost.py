@@ -90,7 +90,7 @@ def step_function(strategy, batch):
     strategy.model.train()
 
     def step():
-        losses = {"current": strategy.batch_loss(batch).mean(), **strategy.extra_losses(batch)}
+        losses = strategy.minibatch_losses(batch)
         optimizer.zero_grad(set_to_none=True)
         sum(losses.values()).backward()
         optimizer.step()
@@ -109,6 +109,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     parser.add_argument("--reps", type=int, help="step repetitions (default 30; --quick 5)")
     parser.add_argument("--batch", type=int, default=32, help="minibatch size (default 32, the quick bench's)")
+    parser.add_argument("--points", type=int, default=256,
+                        help="points per cloud (default 256, the quick bench's; the quick model preset's is 1024)")
     args = parser.parse_args()
     batch_size = args.batch
     reps = args.reps or (5 if args.quick else 30)
@@ -117,7 +119,7 @@ def main() -> None:
     torch.manual_seed(0)
 
     hand = nicag.load_hand("dlr_hit2")
-    model_config = make_model_config("quick")
+    model_config = make_model_config("quick", num_points=args.points)
     points = model_config.num_points
     setup = time.perf_counter()
     # object 0 is the current experience; objects 1..100 fill the buffers
@@ -144,7 +146,7 @@ def main() -> None:
             fill(s, small_buffer, small_names, two_parts=(name == "ni-wl-rm-kd"))
         if name == "ni-wl-rm-kd":
             s.previous = frozen_copy(s.model)
-            terms = set(s.extra_losses(batch))  # the buffer and the previous model are in use
+            terms = set(s.minibatch_losses(batch))  # the buffer and the previous model are in use
             assert {"kd_kl", "kd_vertices", "kd_joints"} <= terms and any(t.startswith("replay") for t in terms), terms
         strategies[name] = s
     ni = strategies["ni-wl-rm-kd"]

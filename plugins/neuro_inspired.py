@@ -47,8 +47,9 @@ class NIKDParams:
         if self.loss_scale not in SCALES:
             raise InputError(f"loss_scale must be one of {', '.join(SCALES)}, got {self.loss_scale!r}")
         for name in ("lambda_replay", "lambda_kl", "lambda_theta", "lambda_v"):
-            if not getattr(self, name) >= 0:
-                raise InputError(f"{name} must not be negative, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise InputError(f"{name} must be a non-negative number, got {value!r}")
 
 
 class _WeaklyLearned(ReplayStrategy):
