@@ -89,8 +89,10 @@ def test_only_a_declared_union_reads_earlier_experiences(dlr):
     assert declared == ["offline"]
 
 
-def test_no_strategy_reads_a_later_experience_or_a_test_split(dlr, monkeypatch):
-    """Every registered strategy trains through a stream whose every read is recorded."""
+def test_every_strategy_reads_only_what_it_may_and_starts_from_the_previous_model(dlr, monkeypatch):
+    """Every registered strategy trains through a stream whose every read is recorded: no
+    test split, no later experience, no earlier one unless declared; and each experience
+    starts from the weights the one before ended with."""
     from nicag.data.stream import ExperienceView
 
     reads = []
@@ -105,26 +107,19 @@ def test_no_strategy_reads_a_later_experience_or_a_test_split(dlr, monkeypatch):
         reads.clear()
         stream = tiny_stream(dlr, count=3, m=10)
         cls = plugins.load(plugins.STRATEGIES, name)
-        make_strategy(name, tiny_model(dlr), SMALL_TRAIN, memory_size=6 if cls.uses_memory else 0).train_stream(stream)
+        strategy = make_strategy(name, tiny_model(dlr), SMALL_TRAIN, memory_size=6 if cls.uses_memory else 0)
+        starts, ends = [], []
+        strategy.on("before_experience", lambda s: starts.append({k: v.clone() for k, v in s.model.state_dict().items()}))
+        strategy.on("after_experience", lambda s: ends.append({k: v.clone() for k, v in s.model.state_dict().items()}))
+        strategy.train_stream(stream)
         for phase, obj, split in reads:
             assert split in ("train", "val"), (name, split)
             position = stream.order.index(obj)
             assert position <= phase, (name, phase, obj)
             if not cls.trains_on_union:
                 assert position == phase, (name, phase, obj)
-
-
-def test_every_strategy_starts_from_the_previous_model_and_learns(dlr):
-    for name in plugins.names("strategies"):
-        cls = plugins.load(plugins.STRATEGIES, name)
-        model = tiny_model(dlr)
-        strategy = make_strategy(name, model, SMALL_TRAIN, memory_size=6 if cls.uses_memory else 0)
-        starts = []
-        strategy.on("before_experience", lambda s: starts.append({k: v.clone() for k, v in s.model.state_dict().items()}))
-        ends = []
-        strategy.on("after_experience", lambda s: ends.append({k: v.clone() for k, v in s.model.state_dict().items()}))
-        strategy.train_stream(tiny_stream(dlr, count=2, m=10))
-        assert all(torch.equal(starts[1][k], ends[0][k]) for k in ends[0]), name
+        for i in (1, 2):
+            assert all(torch.equal(starts[i][k], ends[i - 1][k]) for k in ends[0]), name
         assert any(not torch.equal(starts[0][k], ends[0][k]) for k in ends[0]), name
 
 
