@@ -58,6 +58,10 @@ def test_bench_writes_matrices_tables_and_figures_and_skips_finished_cells(strea
                       progress=False, say=messages.append)
     assert any("5 of 5 cells finished before" in m for m in messages)
     assert [r["R"] for r in again["cells"]] == [r["R"] for r in first["cells"]]
+    parallel = run_bench(stream_data, tmp_path / "parallel", methods=["finetune", "ni-wl-rm-kd"], buffers=[8], epochs=2,
+                         workers=2, progress=False)
+    by_key = {r["key"]: r["R"] for r in first["cells"]}
+    assert all(r["R"] == by_key[r["key"]] for r in parallel["cells"])  # the same numbers in worker processes
     refused = run("bench", "--data", str(stream_data), "--out", str(out), "--methods", "finetune", "--epochs", "3",
                   "--quiet")
     assert refused.returncode == 1 and "epochs" in refused.stderr and "Traceback" not in refused.stderr

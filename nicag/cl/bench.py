@@ -171,24 +171,37 @@ def _run_cells(dataset, data_dir: Path, out: Path, cells, config, model_preset, 
     return [json.loads((out / "cells" / c.key / "result.json").read_text()) for c in cells]
 
 
-def _cell_task(data_dir: str, out: str, cell: Cell, config, model_preset, params) -> str:
+def _cell_task(data_dir: str, out: str, cell: Cell, config, model_preset, params, queue=None) -> str:
     from nicag.data.storage import open_dataset
 
-    run_cell(open_dataset(data_dir), cell, Path(out) / "cells" / cell.key, config, model_preset, params)
+    report = None if queue is None else (lambda i, total: queue.put(1))
+    run_cell(open_dataset(data_dir), cell, Path(out) / "cells" / cell.key, config, model_preset, params, progress=report)
     return cell.key
 
 
 def _run_parallel(data_dir, out, todo, config, model_preset, params, workers, bar, n, say):
+    """Cells in `workers` processes; the bar moves with every experience any of them ends."""
     import multiprocessing
-    from concurrent.futures import as_completed
+    import queue as queues
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    from nicag.processes import worker_pool
+    from nicag.processes import watched_manager, worker_pool
 
     context = multiprocessing.get_context("spawn")
-    with worker_pool(min(workers, len(todo)), context) as pool:
-        futures = {pool.submit(_cell_task, str(data_dir), str(out), c, config, model_preset, params.get(c.method)): c
-                   for c in todo}
-        for future in as_completed(futures):
-            key = future.result()
-            bar.update(n)
-            bar.set_postfix_str(f"{key} done")
+    manager = watched_manager(context)
+    try:
+        progress = manager.Queue()
+        with worker_pool(min(workers, len(todo)), context) as pool:
+            pending = {pool.submit(_cell_task, str(data_dir), str(out), c, config, model_preset, params.get(c.method),
+                                   progress) for c in todo}
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                while True:
+                    try:
+                        bar.update(progress.get_nowait())
+                    except queues.Empty:
+                        break
+                for future in done:
+                    bar.set_postfix_str(f"{future.result()} done")
+    finally:
+        manager.shutdown()
