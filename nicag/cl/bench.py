@@ -89,12 +89,13 @@ def _check_list(values, what: str, minimum: int) -> tuple:
 
 
 def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=None, seeds=None, orders=None,
-              epochs: int | None = None, batch_size: int | None = None, params: dict | None = None, simulate: bool = False, workers: int = 1,
+              epochs: int | None = None, batch_size: int | None = None, params: dict | None = None, simulate: bool = False, workers: int | None = None,
               progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
     """Run (or finish) a bench into `out_dir`; returns {"cells": [results], "files": [paths]}.
 
     params: {method: {parameter: value}} overrides of the strategies' defaults (part of the
-    job: a folder holds one setting). workers: cells run in that many processes at once.
+    job: a folder holds one setting). workers: cells run in that many processes at once
+    (None: every core); every cell computes the same numbers wherever it runs.
     """
     from nicag import plugins
     from nicag.data.storage import open_dataset
@@ -122,6 +123,12 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"{name} must be a positive integer, got {value!r}")
             config = dataclasses.replace(config, **{name: value})
+    if workers is None:
+        import os
+
+        workers = max(1, os.cpu_count() or 1)
+    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"workers must be a positive integer, got {workers!r}")
     dataset = open_dataset(data_dir)
     if len(dataset) < 2:
         raise InputError(f"{data_dir}: a continual bench needs a stream of at least 2 experiences, "

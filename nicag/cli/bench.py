@@ -63,7 +63,8 @@ def add_parser(sub) -> None:
                         "every strategy at its Table 1 defaults)")
     p.add_argument("--simulate", action="store_true",
                    help="also judge each final model's grasps in simulation (seen and unseen objects)")
-    p.add_argument("--workers", type=count, default=1, metavar="N", help="cells run in N processes at once (default 1)")
+    p.add_argument("--workers", type=count, metavar="N",
+                   help="cells run in N processes at once, with the same numbers as in one (default: every core)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--restart", action="store_true", help="delete the bench in --out, if it is one, and start over")
     p.set_defaults(run=run_bench_command)
