@@ -65,13 +65,17 @@ class _WeaklyLearned(ReplayStrategy):
     def update_memory(self):
         pool = self.current_pool()
         learnability = learnability_scores(self.model, self.kinematics, pool.samples, self.config.weights)
-        kept = min(self.memory.capacity, len(pool))
-        weak = weakly_learned(learnability, kept - kept // 2)
+        weak_count, strong_count = self.halves(min(self.memory.capacity, len(pool)))
+        weak = weakly_learned(learnability, weak_count)
         rest = torch.nonzero(~torch.isin(torch.arange(len(pool)), weak)).flatten()
-        strong = self.pick_strong(pool, learnability, rest, kept // 2)
+        strong = self.pick_strong(pool, learnability, rest, strong_count) if strong_count else rest[:0]
         index = torch.cat([weak, strong])
         parts = torch.cat([torch.full((len(weak),), WEAK), torch.full((len(strong),), STRONG)])
         self.memory.keep(pool, index, part=parts, score=learnability[index])
+
+    def halves(self, kept: int) -> tuple[int, int]:
+        """How many of the `kept` grasps are weakly and strongly learned."""
+        return kept - kept // 2, kept // 2
 
     def pick_strong(self, pool, learnability, rest, k):
         raise NotImplementedError
@@ -83,11 +87,8 @@ class NIWL(_WeaklyLearned):
     def retrieval(self):
         return [Retrieval(WEAK, 1.0, REPLAY)]
 
-    def update_memory(self):
-        pool = self.current_pool()
-        learnability = learnability_scores(self.model, self.kinematics, pool.samples, self.config.weights)
-        weak = weakly_learned(learnability, self.memory.capacity)
-        self.memory.keep(pool, weak, score=learnability[weak])
+    def halves(self, kept: int) -> tuple[int, int]:
+        return kept, 0
 
 
 class NIWLRD(_WeaklyLearned):
