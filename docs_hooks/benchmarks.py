@@ -1,0 +1,45 @@
+"""MkDocs hook: the site's benchmark page shows `benchmarks/README.md` as it stands.
+
+`docs/benchmarks.md` is a short page that says where the measured figures live and ends
+with the marker line below; when the site is built, the marker is replaced by the text of
+`benchmarks/README.md` (its own title dropped, the rest unchanged), so the figures are
+written once, in the benchmarks folder, beside the scripts that measure them.
+
+Links in `benchmarks/README.md` are relative to the benchmarks folder; those into
+`../docs/` are rewritten to point inside the site. Any other relative link would point
+outside the site, and `mkdocs build --strict` says so.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+PAGE = "benchmarks.md"
+MARKER = "<!-- the site shows benchmarks/README.md here -->"
+README = Path(__file__).resolve().parents[1] / "benchmarks" / "README.md"
+
+
+def benchmark_text(readme: Path = README) -> str:
+    """benchmarks/README.md without its first-level title, its links into docs/ made
+    relative to the docs folder."""
+    text = readme.read_text(encoding="utf-8")
+    lines = text.splitlines()
+    if lines and lines[0].startswith("# "):
+        lines = lines[1:]
+    body = "\n".join(lines).strip("\n") + "\n"
+    return re.sub(r"(\]\()\.\./docs/", r"\1", body)
+
+
+def on_page_markdown(markdown: str, page, config, files) -> str:
+    if page.file.src_uri != PAGE:
+        return markdown
+    if MARKER not in markdown:
+        raise ValueError(f"docs/{PAGE} lost its marker line {MARKER!r}")
+    return markdown.replace(MARKER, benchmark_text())
+
+
+def on_serve(server, config, builder):
+    """`mkdocs serve` rebuilds when benchmarks/README.md changes."""
+    server.watch(str(README))
+    return server
