@@ -17,10 +17,11 @@ _LAZY = {
     "load_hand": "nicag.hand",
     "Grasp": "nicag.grasp",
     "HandKinematics": "nicag.kinematics",
+    "load_run": "nicag.run",
 }
 _SUBMODULES = (
     "plugins", "rotations", "errors", "urdf", "geometry", "kinematics", "hand", "grasp", "plotting", "io",
-    "objects", "contact", "sim", "data", "model", "losses", "train", "evaluate", "offline", "metrics", "cl",
+    "objects", "contact", "sim", "data", "model", "losses", "train", "evaluate", "offline", "metrics", "cl", "run",
 )
 
 __all__ = sorted(_LAZY) + ["__version__"]

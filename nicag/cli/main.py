@@ -9,13 +9,13 @@ from nicag.errors import NicagError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from nicag.cli import bench, data, hands, model, objects, plugins, sim
+    from nicag.cli import bench, data, hands, model, objects, plugins, run, sim
 
     parser = argparse.ArgumentParser(prog="nicag", description="Continual learning of anthropomorphic grasping.")
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (hands, objects, data, model, sim, bench, plugins):
+    for module in (run, hands, objects, data, model, sim, bench, plugins):
         module.add_parser(sub)
     return parser
 

@@ -1,0 +1,130 @@
+"""A finished (or running) `nicag run` from Python: its hand, its model, grasps for any
+mesh and their verdicts."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from nicag.errors import InputError
+
+
+class Run:
+    """A run folder. `hand` and `model` are its hand and its latest model (the final one
+    when the run is finished, else the last checkpoint's); `summary` its numbers (None
+    while it runs)."""
+
+    def __init__(self, folder: str | Path):
+        from nicag.jobs import read_job
+
+        self.folder = Path(folder)
+        job = read_job(self.folder) if self.folder.is_dir() else None
+        if job is None or job.get("command") != "nicag run":
+            raise InputError(f"{self.folder}: not a nicag run folder (no job.json of `nicag run`)")
+        self.config = json.loads((self.folder / "config.json").read_text())
+        self._hand = None
+        self._model = None
+
+    def __repr__(self) -> str:
+        return f"Run({str(self.folder)!r}, hand={self.config['hand']['name']!r}, strategy={self.config['strategy']!r})"
+
+    @property
+    def finished(self) -> bool:
+        return (self.folder / "summary.json").is_file() and (self.folder / "model.pt").is_file()
+
+    @property
+    def summary(self) -> dict | None:
+        path = self.folder / "summary.json"
+        return json.loads(path.read_text()) if path.is_file() else None
+
+    @property
+    def hand(self):
+        if self._hand is None:
+            from nicag.hand import load_hand
+
+            self._hand = load_hand(self.config["hand"]["name"])
+        return self._hand
+
+    @property
+    def model(self):
+        if self._model is None:
+            self._model = self._load_model()
+        return self._model
+
+    def _load_model(self):
+        if self.finished:
+            from nicag.model import load_checkpoint
+
+            return load_checkpoint(self.folder / "model.pt", hand=self.hand)
+        from nicag.model import GraspCVAE, ModelConfig  # noqa: F401
+        from nicag.run.loop import CHECKPOINT_FORMAT, CHECKPOINTS
+        from nicag.sealed import load_sealed
+
+        files = sorted((self.folder / CHECKPOINTS).glob("experience_*.pt"))
+        if not files:
+            raise InputError(f"{self.folder}: the run has no trained model yet")
+        from nicag.model import make_model_config
+
+        preset = self.config["preset"]
+        model = GraspCVAE(self.hand, make_model_config(preset["model"], num_points=preset["points"]))
+        model.load_state_dict(load_sealed(files[-1], CHECKPOINT_FORMAT, "run checkpoint")["model"])
+        return model
+
+    def generate(self, mesh_or_cloud, n: int = 20, seed: int = 0):
+        """n grasps (nicag.Grasp) for a mesh (trimesh.Trimesh, GraspObject, mesh file or
+        object name), in that mesh's own frame; or for a point cloud ((N, 3) points on an
+        object's surface, in metres), in the cloud's frame."""
+        import numpy as np
+        import torch
+
+        from nicag.grasp import Grasp
+
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InputError(f"n must be a positive integer, got {n!r}")
+        if isinstance(mesh_or_cloud, (np.ndarray, torch.Tensor)):
+            points = np.asarray(mesh_or_cloud.detach().cpu() if isinstance(mesh_or_cloud, torch.Tensor)
+                                else mesh_or_cloud, dtype=np.float64)
+            if points.ndim != 2 or points.shape[1] != 3 or len(points) < 16:
+                raise InputError(f"a point cloud must be (N, 3) with N >= 16, got shape {points.shape}")
+            if not np.isfinite(points).all():
+                raise InputError(f"the point cloud has {int((~np.isfinite(points)).any(axis=1).sum())} points "
+                                 "with NaN or infinite coordinates")
+            # the model's frame is centred on the object; the cloud's mean stands for its centre
+            centre = points.mean(axis=0)
+            k = self.model.config.num_points
+            rng = np.random.default_rng(seed)
+            chosen = points[rng.choice(len(points), k, replace=len(points) < k)] - centre
+            self.model.eval()
+            grasps = self.model.generate(torch.tensor(chosen, dtype=torch.float32), n,
+                                         generator=torch.Generator().manual_seed(seed))
+            return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
+        from nicag.model.generate import generate_grasps
+
+        return generate_grasps(self.model, mesh_or_cloud, n=n, seed=seed)
+
+    def evaluate(self, mesh, grasps):
+        """The headline success test and the penetration metrics of `grasps` on `mesh`
+        (grasps in the mesh's own frame): a nicag.evaluate.GraspQuality."""
+        from nicag.evaluate import evaluate_grasps
+        from nicag.grasp import Grasp
+        from nicag.objects import as_object, grasp_frame_origin, load_object
+
+        if not isinstance(grasps, Grasp):
+            raise InputError(f"grasps must be a nicag.Grasp, got {type(grasps).__name__}")
+        if grasps.dof != self.hand.spec.dof:
+            raise InputError(f"grasps have {grasps.dof} joint angles; hand {self.hand.spec.name!r} has "
+                             f"{self.hand.spec.dof}")
+        if isinstance(mesh, (str, Path)):
+            obj = load_object(str(mesh))
+            offset = grasp_frame_origin(mesh, obj)
+            import torch
+
+            grasps = Grasp(grasps.t - torch.tensor(offset, dtype=grasps.t.dtype), grasps.q, grasps.theta)
+        else:
+            obj = as_object(mesh)
+        return evaluate_grasps(self.hand, obj, grasps)
+
+
+def load_run(folder: str | Path) -> Run:
+    """The `nicag run` in `folder` (finished or running)."""
+    return Run(folder)

@@ -1,0 +1,531 @@
+"""`nicag run`: the paper's three layers in a closed loop.
+
+Objects arrive one after another. For each: the data layer synthesizes its grasps (an
+experience), the algorithm layer's strategy learns it without forgetting the ones before,
+and the application layer generates grasps for every object seen so far and for unseen
+ones, judges them with the headline success test, and sends each object whose success
+rate is below the threshold back to the data layer for fresh grasps (a new experience,
+at most `max_requeues` times per object).
+
+The run folder is one job (nicag.jobs). After every experience a sealed checkpoint holds
+the model, the strategy's state (buffer, regularizers), every RNG and the run's state
+(queue, records, re-queue events); experience data files are written atomically as they
+are made. A killed run, started again with resume, continues from its last checkpoint and
+ends with the same numbers as an uninterrupted one: synthesis and judging are seeded per
+object, training runs on one thread from the restored state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from nicag.errors import InputError
+from nicag.run.presets import RunPreset, run_preset
+
+CHECKPOINT_FORMAT = "nicag-run-checkpoint"
+CHECKPOINTS = "checkpoints"
+DATA = "data"
+ROUND_SEED_STRIDE = 1000  # an object's round r draws its grasps from seed + 1000 (r - 1)
+DEFAULT_STRATEGY = "ni-wl-rm-kd"
+DEFAULT_HAND = "dlr_hit2"
+
+
+def experience_key(name: str, round_: int) -> str:
+    """The stream name of an object's round: its own name first, 'name@2' when it comes back."""
+    return name if round_ == 1 else f"{name}@{round_}"
+
+
+@dataclasses.dataclass
+class RunSetup:
+    """Everything a run is made from, checked."""
+
+    hand: object
+    strategy: str
+    objects: list
+    unseen: list
+    preset: RunPreset
+    seed: int
+    threshold: float
+    max_requeues: int
+    workers: int
+    dataset: object = None  # a GraspDataset when the data come from --data
+    limit: int | None = None  # objects drawn from a set: the first this many that give enough grasps
+
+    def options(self) -> dict:
+        from nicag.data.storage import hand_record
+
+        return {"hand": hand_record(self.hand), "strategy": self.strategy, "preset": self.preset.to_dict(),
+                "seed": self.seed, "threshold": self.threshold, "max_requeues": self.max_requeues,
+                "objects": [o.name for o in self.objects], "objects_kept": self.limit,
+                "unseen": [o.name for o in self.unseen]}
+
+
+def prepare(hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
+            preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
+            workers: int | None = None) -> RunSetup:
+    """Check every input of a run before anything is written (errors name the bad item)."""
+    import os
+
+    from nicag import plugins
+    from nicag.hand import load_hand
+    from nicag.run.inputs import UNSEEN_SEED, resolve_objects
+
+    p = run_preset(preset)
+    hand = load_hand(hand)
+    plugins.load(plugins.STRATEGIES, strategy)  # an unknown name lists the registered ones
+    from nicag.cl.template import strategy_class
+
+    cls = strategy_class(strategy)
+    if cls.uses_memory and p.buffer < 2:
+        raise InputError(f"strategy {strategy!r} needs a buffer; preset {p.name!r} has {p.buffer}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    threshold = p.threshold if threshold is None else threshold
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 <= threshold <= 1:
+        raise InputError(f"threshold must be a success rate between 0 and 1, got {threshold!r}")
+    max_requeues = p.max_requeues if max_requeues is None else max_requeues
+    if isinstance(max_requeues, bool) or not isinstance(max_requeues, int) or max_requeues < 0:
+        raise InputError(f"max_requeues must be a non-negative integer, got {max_requeues!r}")
+    if workers is None:
+        workers = p.workers or max(1, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"workers must be a positive integer, got {workers!r}")
+    dataset = None
+    if data is not None:
+        from nicag.data.storage import open_dataset
+
+        dataset = open_dataset(data)
+        if dataset.hand_name != hand.spec.name:
+            raise InputError(f"{data}: a dataset of hand {dataset.hand_name!r}, not of {hand.spec.name!r}")
+        if len(dataset) == 0:
+            raise InputError(f"{data}: the dataset has no experiences")
+        names = dataset.order
+        if objects is not None:
+            wanted = [str(o) for o in (objects if isinstance(objects, (list, tuple)) else [objects])]
+            missing = [n for n in wanted if n not in dataset]
+            if missing:
+                raise InputError(f"{data}: has no experience of {', '.join(missing)}; it holds {', '.join(names)}")
+            names = wanted
+        seen = [dataset.experience(n).object() for n in names]
+    else:
+        seen, limit = resolve_objects(objects, "household", p.objects, "--objects", candidates=True)
+    if isinstance(unseen, int) and not isinstance(unseen, bool):
+        others = resolve_objects(None, "adversarial", unseen, "--unseen", {"seed": UNSEEN_SEED}) if unseen else []
+    elif unseen in ("none", "0"):
+        others = []
+    else:
+        others = resolve_objects(unseen, "adversarial", p.unseen, "--unseen", {"seed": UNSEEN_SEED})
+    both = sorted({o.name for o in seen} & {o.name for o in others})
+    if both:
+        raise InputError(f"--unseen: {', '.join(both)} also in the stream; unseen objects are never trained on")
+    return RunSetup(hand, strategy, seen, others, p, int(seed), float(threshold), int(max_requeues), workers, dataset,
+                    limit if data is None else None)
+
+
+# ---- the work done in worker processes -----------------------------------------------------------
+def _synthesize(task):
+    from nicag.data.make import _run_task
+
+    return _run_task(task)
+
+
+def _judge(hand_spec, model_blob, obj, n: int, seed: int) -> dict:
+    """The headline test and penetration of n grasps on obj: the model's (model_blob) or,
+    with model_blob None, random wrists'."""
+    import io
+
+    from nicag.evaluate import evaluate_grasps, random_wrist_grasps
+    from nicag.hand import load_hand
+
+    hand = load_hand(hand_spec)
+    if model_blob is None:
+        grasps = random_wrist_grasps(hand, obj, n, seed=seed)
+    else:
+        from nicag.model import GraspCVAE, ModelConfig
+        from nicag.model.generate import generate_grasps
+
+        config, state = model_blob
+        with torch.random.fork_rng(devices=[]):  # judging leaves training's RNG as it was
+            model = GraspCVAE(hand, ModelConfig.from_dict(config))
+        model.load_state_dict(torch.load(io.BytesIO(state), weights_only=True))
+        grasps = generate_grasps(model, obj, n=n, seed=seed)
+    return evaluate_grasps(hand, obj, grasps).to_dict()
+
+
+def _worker_init() -> None:
+    torch.set_num_threads(1)
+
+
+class _InProcess:
+    """The pool's interface, run here: for one worker."""
+
+    def submit(self, function, *args):
+        from concurrent.futures import Future
+
+        future = Future()
+        try:
+            future.set_result(function(*args))
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
+            future.set_exception(exc)
+        return future
+
+
+# ---- the run -----------------------------------------------------------------------------------------
+class ClosedLoop:
+    """One run in folder `out` (see the module doc). `run()` does or finishes it."""
+
+    def __init__(self, setup: RunSetup, out: Path, progress: bool = True, say: Callable[[str], None] | None = None):
+        self.setup, self.out = setup, Path(out)
+        self.progress, self.say = progress, say or (lambda message: None)
+        self.hand = setup.hand
+        self.state: dict = {}
+        self.pool = None
+
+    # -- state ------------------------------------------------------------------------------
+    def _fresh_state(self) -> dict:
+        return {"experiences": [], "queue": [{"object": o.name, "round": 1, "reason": "new object"}
+                                             for o in self.setup.objects],
+                "skipped": [], "requeues": {}, "events": [], "records": [], "baseline": None, "done": False}
+
+    def _latest_checkpoint(self):
+        from nicag.sealed import load_sealed
+
+        files = sorted((self.out / CHECKPOINTS).glob("experience_*.pt"))
+        for file in reversed(files):
+            return file, load_sealed(file, CHECKPOINT_FORMAT, "run checkpoint")
+        return None, None
+
+    # -- the objects and their data ------------------------------------------------------------
+    def objects_by_name(self) -> dict:
+        return {o.name: o for o in self.setup.objects + self.setup.unseen}
+
+    def _data_index_path(self) -> Path:
+        return self.out / DATA / "index.json"
+
+    def _data_index(self) -> dict:
+        path = self._data_index_path()
+        return json.loads(path.read_text()) if path.is_file() else {}
+
+    def _round_seed(self, name: str, round_: int) -> int:
+        from nicag.data.experience import object_seed
+
+        return object_seed(name, self.setup.seed + ROUND_SEED_STRIDE * (round_ - 1))
+
+    def ensure_data(self, items: list[dict], limit: int | None = None) -> list[dict]:
+        """Make the experience data of queue items that have none yet, in order; returns
+        the items that have enough grasps (the others are recorded as skipped, with their
+        reasons). limit: keep at most this many, making data only while it can be needed
+        (the items are candidates, as a stream drawn from an object set)."""
+        from nicag.data.make import _Task
+        from nicag.data.storage import experience_file_name, write_experience
+        from nicag.io import write_text_atomic
+
+        index = self._data_index()
+        objects = self.objects_by_name()
+        p = self.setup.preset
+        taken = {Path(e.get("file", "")).name for e in index.values()}
+        limit = len(items) if limit is None else limit
+
+        def usable(item) -> bool:
+            record = index[experience_key(item["object"], item["round"])]
+            return record["source"] == "dataset" or "file" in record
+
+        def task_of(item) -> _Task:
+            key = experience_key(item["object"], item["round"])
+            return _Task(0, key, self.hand.spec, objects[item["object"]], "optimize", p.optimize, p.grasps,
+                         p.min_grasps, self._round_seed(item["object"], item["round"]), p.points)
+
+        def record(task, experience, figures) -> None:
+            entry = {"source": "synthesized", "seed": task.seed, "grasps": len(experience),
+                     "attempts": figures["attempts"], "seconds": figures["seconds"], "rejections": figures["rejections"]}
+            if len(experience) >= p.min_grasps:
+                file = f"{DATA}/{experience_file_name(task.name, taken)}"
+                taken.add(Path(file).name)
+                entry["sha256"], _ = write_experience(self.out / file, dataclasses.replace(experience, name=task.name))
+                entry["file"] = file
+            index[task.name] = entry
+            write_text_atomic(self._data_index_path(), json.dumps(index, indent=1))
+
+        from tqdm.auto import tqdm
+
+        kept, running = [], {}
+        bar = None
+        position = 0
+        try:
+            while position < len(items) and len(kept) < limit:
+                # start work ahead, never more than the limit can still use
+                ahead = position + len(running)
+                while (ahead < len(items) and len(running) < self.setup.workers
+                       and len(kept) + len(running) < limit):
+                    item = items[ahead]
+                    key = experience_key(item["object"], item["round"])
+                    if key not in index and not (self.setup.dataset is not None and item["round"] == 1):
+                        if bar is None:
+                            bar = tqdm(total=min(limit, len(items)), desc="data", unit="experience",
+                                       disable=not self.progress, dynamic_ncols=True)
+                            self.say(f"data: synthesizing up to {p.grasps} grasps per experience")
+                        task = task_of(item)
+                        running[ahead] = (task, self.pool.submit(_synthesize, task))
+                    else:
+                        running[ahead] = (None, None)
+                    ahead += 1
+                item = items[position]
+                key = experience_key(item["object"], item["round"])
+                task, future = running.pop(position)
+                if future is not None:
+                    _, experience, figures = future.result()
+                    record(task, experience, figures)
+                elif key not in index:  # the stream's first data, from --data
+                    index[key] = {"source": "dataset", "name": item["object"],
+                                  "grasps": len(self.setup.dataset.experience(item["object"]))}
+                    write_text_atomic(self._data_index_path(), json.dumps(index, indent=1))
+                position += 1
+                if usable(item):
+                    kept.append(item)
+                    if bar is not None:
+                        bar.update(1)
+                else:
+                    entry = index[key]
+                    top = sorted(entry.get("rejections", {}).items(), key=lambda kv: -kv[1])[:3]
+                    reason = (f"{entry['grasps']} grasps, fewer than {p.min_grasps}"
+                              + (f" (rejected: {', '.join(f'{k} {v}' for k, v in top)})" if top else ""))
+                    if not any(s["object"] == item["object"] and s["round"] == item["round"]
+                               for s in self.state["skipped"]):
+                        self.state["skipped"].append({**item, "reason": reason})
+                    self.say(f"data: {key} skipped: {reason}")
+                if bar is not None:
+                    bar.set_postfix_str(f"{len(kept)} kept, {key}")
+        finally:
+            if bar is not None:
+                bar.close()
+        return kept
+
+    def load_experience(self, key: str):
+        from nicag.data.storage import read_experience
+
+        record = self._data_index()[key]
+        if record["source"] == "dataset":
+            experience = self.setup.dataset.experience(record["name"])
+            if len(experience.points) > self.setup.preset.points:
+                experience = experience.with_points(self.setup.preset.points)
+        else:
+            experience = read_experience(self.out / record["file"], dof=self.hand.spec.dof)
+        return dataclasses.replace(experience, name=key)
+
+    def stream(self):
+        from nicag.data.stream import GraspStream
+
+        return GraspStream([(e["key"], (lambda k=e["key"]: self.load_experience(k)))
+                            for e in self.state["experiences"]])
+
+    # -- judging ------------------------------------------------------------------------------------
+    def judge(self, names: list[str], model_blob, desc: str) -> dict:
+        from tqdm.auto import tqdm
+
+        objects = self.objects_by_name()
+        p = self.setup.preset
+        futures = {n: self.pool.submit(_judge, self.hand.spec, model_blob, objects[n], p.judge_grasps, self.setup.seed)
+                   for n in names}
+        out = {}
+        with tqdm(total=len(names), desc=desc, unit="object", disable=not self.progress, dynamic_ncols=True) as bar:
+            for name, future in futures.items():
+                out[name] = future.result()
+                bar.update(1)
+        return out
+
+    # -- the loop ------------------------------------------------------------------------------------
+    def run(self, stop_after: int | None = None) -> dict:
+        import io
+        import multiprocessing
+
+        from nicag.cl.template import make_strategy
+        from nicag.model import GraspCVAE, make_model_config
+        from nicag.processes import worker_pool
+        from nicag.sealed import save_sealed
+
+        setup, p = self.setup, self.setup.preset
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # the same arithmetic in every run: a resumed run ends bit-identical
+        try:
+            torch.manual_seed(setup.seed)
+            model = GraspCVAE(self.hand, make_model_config(p.model, num_points=p.points))
+            config = dataclasses.replace(p.train, seed=setup.seed)
+            strategy = make_strategy(setup.strategy, model, config, memory_size=p.buffer if _uses_memory(setup.strategy) else 0,
+                                     seed=setup.seed)
+            file, saved = self._latest_checkpoint()
+            if saved is not None:
+                model.load_state_dict(saved["model"])
+                strategy.load_state_dict(saved["strategy"])
+                self.state = saved["run"]
+                self.say(f"{self.out}: resuming after experience {len(self.state['experiences'])} "
+                         f"({self.state['experiences'][-1]['key']})")
+            else:
+                self.state = self._fresh_state()
+            done_now = 0
+            context = multiprocessing.get_context("spawn")
+            pool_context = worker_pool(setup.workers, context, _worker_init) if setup.workers > 1 else None
+            with (pool_context or _null()) as pool:
+                self.pool = pool or _InProcess()
+                if not self.state["done"]:
+                    self.state["queue"] = self.ensure_data(self.state["queue"], limit=setup.limit)
+                    if not self.state["queue"] and not self.state["experiences"]:
+                        raise InputError("no object gave enough grasps to learn from: " + "; ".join(
+                            f"{s['object']}: {s['reason']}" for s in self.state["skipped"])
+                            + f". Check the hand {self.hand.spec.name!r} (its palm_normal, pre-grasp and closed "
+                              "poses) against the objects' sizes, or give the preset more attempts")
+                    if self.state["baseline"] is None:
+                        names = [o.name for o in setup.objects + setup.unseen]
+                        self.state["baseline"] = self.judge(names, None, "random wrists")
+                while self.state["queue"] and (stop_after is None or done_now < stop_after):
+                    self._one_experience(model, strategy, config)
+                    k = len(self.state["experiences"]) - 1
+                    save_sealed(self.out / CHECKPOINTS / f"experience_{k:03d}.pt",
+                                {"model": model.state_dict(), "strategy": strategy.state_dict(), "run": self.state},
+                                CHECKPOINT_FORMAT)
+                    self._write_metrics()
+                    done_now += 1
+                if not self.state["queue"] and not self.state["done"]:
+                    self.state["done"] = True
+                    self._finish(model)
+                elif self.state["done"]:
+                    self._finish(model)
+            self.pool = None
+            return self.state
+        finally:
+            torch.set_num_threads(threads)
+
+    def _one_experience(self, model, strategy, config) -> None:
+        import io
+
+        from tqdm.auto import tqdm
+
+        from nicag.cl.cell import mean_loss
+
+        setup, state = self.setup, self.state
+        item = state["queue"].pop(0)
+        k = len(state["experiences"])
+        key = experience_key(item["object"], item["round"])
+        state["experiences"].append({"index": k, "key": key, "object": item["object"], "round": item["round"],
+                                     "reason": item["reason"]})
+        stream = self.stream()
+        total = len(state["experiences"]) + len(state["queue"])
+        self.say(f"experience {k + 1} of {total}: {key} ({item['reason']})")
+        bar = tqdm(total=config.epochs, desc=f"train {k + 1}/{total}", unit="epoch", disable=not self.progress,
+                   dynamic_ncols=True)
+        strategy.on("after_epoch", lambda s: bar.update(1))
+        start = time.perf_counter()
+        try:
+            strategy.train_stream(stream, start=k)
+        finally:
+            strategy._extra_callbacks["after_epoch"].pop()
+            bar.close()
+        seconds = time.perf_counter() - start
+        epochs = len(strategy.history)
+        losses = [mean_loss(model, strategy.kinematics, s, config.weights) for s in stream.test_sets(upto=k)]
+        buffer = io.BytesIO()
+        torch.save(model.state_dict(), buffer)
+        blob = (model.config.to_dict(), buffer.getvalue())
+        seen = list(dict.fromkeys(e["object"] for e in state["experiences"]))
+        judged = self.judge(seen + [o.name for o in setup.unseen], blob, f"judge {k + 1}/{total}")
+        requeued = []
+        waiting = {q["object"] for q in state["queue"]}
+        for name in seen:
+            rate = judged[name]["success_rate"]
+            count = state["requeues"].get(name, 0)
+            if rate < setup.threshold and count < setup.max_requeues and name not in waiting:
+                round_ = max(e["round"] for e in state["experiences"] if e["object"] == name) + 1
+                reason = f"success rate {rate:.0%} < {setup.threshold:.0%} after experience {k + 1}"
+                requeued.append({"object": name, "round": round_, "reason": reason})
+        if requeued:
+            for r in requeued:
+                state["requeues"][r["object"]] = state["requeues"].get(r["object"], 0) + 1
+                self.say(f"re-queued {r['object']}: {r['reason']}")
+            kept = self.ensure_data(requeued)
+            state["queue"].extend(kept)
+            state["events"].extend({"after_experience": k, **r, "data": r in kept} for r in requeued)
+        state["records"].append({
+            "experience": k, "key": key, "object": item["object"], "round": item["round"],
+            "train_seconds": round(seconds, 3), "epochs": epochs,
+            "final_val": strategy.history[-1].get("val_total") if strategy.history else None,
+            "test_losses": losses,
+            "seen": {n: judged[n] for n in seen},
+            "unseen": {o.name: judged[o.name] for o in setup.unseen},
+            "requeued": [r["object"] for r in requeued],
+        })
+
+    def _write_metrics(self) -> None:
+        from nicag.io import write_text_atomic
+
+        lines = [json.dumps(r) for r in self.state["records"]]
+        write_text_atomic(self.out / "metrics.jsonl", "\n".join(lines) + ("\n" if lines else ""))
+
+    def _finish(self, model) -> None:
+        from nicag.io import write_text_atomic
+        from nicag.model import save_checkpoint
+        from nicag.run.report import summary, write_report
+
+        save_checkpoint(model, self.out / "model.pt", extra={"run": str(self.out)})
+        result = summary(self.state, self.setup)
+        write_text_atomic(self.out / "summary.json", json.dumps(result, indent=1))
+        self._write_metrics()
+        write_report(self.out, self.state, result, self.setup, say=self.say)
+
+
+def _uses_memory(strategy: str) -> bool:
+    from nicag.cl.template import strategy_class
+
+    return bool(strategy_class(strategy).uses_memory)
+
+
+class _null:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
+        preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
+        workers: int | None = None, resume: bool = False, progress: bool = True,
+        say: Callable[[str], None] | None = None, stop_after: int | None = None) -> dict:
+    """Run the closed loop into folder `out` (see the module doc); returns the run's summary.
+
+    out must not exist (or be empty) unless `resume`, which continues the run there with
+    the same inputs and options. stop_after: train at most this many experiences in this
+    call, then return (the run stays unfinished; resume continues it).
+    """
+    from nicag.data.storage import hand_record  # noqa: F401 - fails early when the data layer is broken
+    from nicag.jobs import Job, claim_folder, input_record, read_job
+    from nicag.run.inputs import objects_digest
+
+    setup = prepare(hand, strategy, objects, unseen, data, preset, seed, threshold, max_requeues, workers)
+    out = Path(out)
+    inputs = {"objects": {"path": None, "sha256": objects_digest(setup.objects)},
+              "unseen": {"path": None, "sha256": objects_digest(setup.unseen)}}
+    if setup.dataset is not None:
+        inputs["data"] = input_record(data, setup.dataset.digest())
+    job = Job("nicag run", inputs, setup.options())
+    exists = out.exists() and (out.is_file() or any(out.iterdir()))
+    if exists and not resume:
+        raise InputError(f"{out}: exists and is not empty; give --resume to continue the run in it, "
+                         "or choose a new folder")
+    if resume and read_job(out) is None:
+        raise InputError(f"{out}: holds no run to resume" + ("" if out.exists() else " (it does not exist)"))
+    claim = claim_folder(out, job, restart_flag="a new --out folder")
+    with claim.writing():
+        from nicag.io import write_text_atomic
+
+        write_text_atomic(out / "config.json", json.dumps(setup.options(), indent=1))
+        loop = ClosedLoop(setup, out, progress=progress, say=say)
+        state = loop.run(stop_after=stop_after)
+    summary_path = out / "summary.json"
+    return json.loads(summary_path.read_text()) if state["done"] else {"done": False,
+                                                                       "experiences": len(state["experiences"])}

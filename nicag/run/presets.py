@@ -1,0 +1,74 @@
+"""Sizes of `nicag run`: how many objects, grasps, epochs; when an object goes back."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from nicag.data.optimize import OptimizeConfig
+from nicag.errors import InputError
+from nicag.train import TrainConfig
+
+
+@dataclass(frozen=True)
+class RunPreset:
+    """What one closed-loop run does.
+
+    objects: household objects in the stream (when no --objects is given); unseen:
+    adversarial objects held out for judging only; grasps / min_grasps: grasps synthesized
+    per experience (fewer than min_grasps and the experience is skipped); points: points
+    per object cloud; train: every experience's training loop; buffer: the strategy's
+    memory in grasps; judge_grasps: grasps generated per object at every evaluation;
+    threshold: an object whose success rate is below it goes back for fresh data, at most
+    max_requeues times; workers: processes for synthesis and evaluation (None: every core).
+    """
+
+    name: str
+    objects: int
+    unseen: int
+    grasps: int
+    min_grasps: int
+    points: int
+    train: TrainConfig
+    buffer: int
+    model: str = "quick"
+    judge_grasps: int = 20
+    threshold: float = 0.3
+    max_requeues: int = 1
+    workers: int | None = None
+    optimize: OptimizeConfig = field(default_factory=OptimizeConfig)
+
+    def to_dict(self) -> dict:
+        import dataclasses
+
+        out = dataclasses.asdict(self)
+        out["train"].pop("augmentation", None)
+        return out
+
+
+RUN_PRESETS = {
+    # the built-in default: minutes on a 2-core CPU (docs/run.md has the measured times).
+    # Four household objects of 40 grasps, two adversarial objects never trained on, 20
+    # grasps judged per object after every experience, and each object sent back once
+    # when fewer than 30% of its grasps pass the headline test
+    "quick": RunPreset("quick", objects=4, unseen=2, grasps=40, min_grasps=20, points=256,
+                       train=TrainConfig(epochs=150, batch_size=32, plateau_patience=30, early_stop_patience=60),
+                       buffer=48, optimize=OptimizeConfig(max_attempts=512, give_up_after=128)),
+    # for tests and trials: two objects, a few grasps, a few epochs
+    "tiny": RunPreset("tiny", objects=2, unseen=1, grasps=8, min_grasps=4, points=128,
+                      train=TrainConfig(epochs=3, batch_size=16, plateau_patience=2, early_stop_patience=3),
+                      buffer=8, judge_grasps=4, threshold=0.5,
+                      optimize=OptimizeConfig(batch_size=32, max_attempts=96, give_up_after=96)),
+    # the paper's scale, for a GPU or a cluster: 278 objects, 3600 grasps each, 150 epochs
+    # of batches of 512, a 1K buffer, 48 unseen objects
+    "paper": RunPreset("paper", objects=278, unseen=48, grasps=3600, min_grasps=1000, points=2048,
+                       train=TrainConfig(), buffer=1000, model="paper",
+                       optimize=OptimizeConfig(max_attempts=50000, give_up_after=2048)),
+}
+
+
+def run_preset(name: str) -> RunPreset:
+    if isinstance(name, RunPreset):
+        return name
+    if name not in RUN_PRESETS:
+        raise InputError(f"unknown run preset {name!r}; presets: {', '.join(RUN_PRESETS)}")
+    return RUN_PRESETS[name]
