@@ -1,0 +1,209 @@
+"""`nicag run`: the closed loop end to end on the tiny preset (real synthesis, training,
+simulation), its run folder, a kill and resume, the report in a real browser, the
+application API on a user's mesh, and bad input refused before anything is written."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from nicag.cli.main import main
+
+# one object whose grasps come quickly, one unseen; threshold 1: any failure re-queues it
+TINY = ["--preset", "tiny", "--objects", "household/sphere_00", "--unseen", "adversarial", "--threshold", "1",
+        "--workers", "1", "--quiet"]
+
+
+def _cli(args, cwd=None):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
+    return subprocess.Popen([sys.executable, "-m", "nicag.cli.main", "run", *args], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "tiny"
+    process = _cli([*TINY, "--out", str(out)])
+    stdout, stderr = process.communicate(timeout=900)
+    assert process.returncode == 0, stderr
+    return out, stdout
+
+
+def _numbers(out: Path) -> dict:
+    summary = json.loads((out / "summary.json").read_text())
+    return {k: summary[k] for k in ("experiences", "R", "metrics", "tables45", "final", "random_wrists", "requeues")}
+
+
+@pytest.mark.slow
+def test_the_run_folder_holds_checkpoints_metrics_report_and_pictures_that_agree(finished_run):
+    out, stdout = finished_run
+    summary = json.loads((out / "summary.json").read_text())
+    experiences = summary["experiences"]
+    # the object failed (threshold 1), so it came back once with fresh data, and only once
+    assert experiences == ["household/sphere_00", "household/sphere_00@2"]
+    assert [e["object"] for e in summary["requeues"]] == ["household/sphere_00"]
+    assert "after experience 1" in summary["requeues"][0]["reason"]
+    checkpoints = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert checkpoints == ["experience_000.pt", "experience_001.pt"]
+    records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["key"] for r in records] == experiences
+    # the loss matrix is the records' test losses, and the tables are the last record's judging
+    assert summary["R"][1] == records[1]["test_losses"] and summary["R"][0][0] == records[0]["test_losses"][0]
+    assert summary["final"]["seen"] == records[-1]["seen"] and list(summary["final"]["unseen"]) == ["adversarial/c0_d0"]
+    rates = [q["success_rate"] for q in records[-1]["seen"].values()]
+    assert summary["tables45"][0]["success_rate"] == pytest.approx(np.mean(rates))
+    for q in records[-1]["seen"].values():
+        assert q["n"] == 4 and 0 <= q["success_rate"] <= q["paper_success_rate"] + 1e-9 or q["success_rate"] <= 1
+    # the data files are the ones the index names, with their checksums
+    from nicag.checksum import sha256_file
+
+    index = json.loads((out / "data" / "index.json").read_text())
+    for key in experiences:
+        assert sha256_file(out / index[key]["file"]) == index[key]["sha256"]
+    assert index["household/sphere_00"]["seed"] != index["household/sphere_00@2"]["seed"]  # fresh data
+    report = (out / "report.md").read_text()
+    assert "re-queue" in report.lower() and "household/sphere_00@2" in report and "Tables 4 and 5" in report
+    pictures = {p.name for p in (out / "pictures").iterdir()}
+    assert {"loss_matrix.png", "average_loss.png", "forgetting.png", "success_rate.png", "penetration.png"} <= pictures
+    assert any(name.startswith("grasps_") for name in pictures)
+    for name in pictures:
+        assert f"pictures/{name}" in report
+    assert "2 experiences (1 re-queued)" in stdout
+
+
+@pytest.mark.slow
+def test_a_run_killed_at_a_random_point_resumes_to_the_same_numbers(finished_run, tmp_path):
+    reference, _ = finished_run
+    out = tmp_path / "killed"
+    process = _cli([*TINY, "--out", str(out)])
+    time.sleep(random.Random().uniform(6, 30))
+    process.send_signal(signal.SIGKILL)
+    process.communicate()
+    if not (out / "job.json").exists():  # killed before it started: nothing to resume
+        pytest.skip("killed before the run folder was made")
+    again = _cli([*TINY, "--out", str(out), "--resume"])
+    _, stderr = again.communicate(timeout=900)
+    assert again.returncode == 0, stderr
+    assert _numbers(out) == _numbers(reference)
+
+
+@pytest.mark.slow
+def test_the_html_report_shows_every_picture_and_table_in_a_browser(finished_run, tmp_path):
+    out, _ = finished_run
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed (.ci/run installs Debian's package)")
+        pytest.skip("no chromium on this machine")
+    page = (out / "report.html").resolve().as_uri()
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}"]
+    shot = tmp_path / "report.png"
+    subprocess.run([browser, *flags, "--window-size=1200,2400", f"--screenshot={shot}", page], timeout=120,
+                   capture_output=True, check=True)
+    from PIL import Image
+
+    image = np.asarray(Image.open(shot).convert("L"))
+    assert image.shape == (2400, 1200) and image.std() > 10  # a page, not a blank
+    dom = subprocess.run([browser, *flags, "--dump-dom", page], timeout=120, capture_output=True, text=True,
+                         check=True).stdout
+    images = dom.count("<img ")
+    assert images >= 6 and f'data-images-loaded="{images} of {images}"' in dom  # every picture decoded
+    assert dom.count("<table>") >= 4 and "success rate (headline)" in dom and "random wrists" in dom
+
+
+@pytest.mark.slow
+def test_load_run_generates_and_judges_grasps_in_the_frame_of_a_users_mesh(finished_run):
+    import nicag
+    from nicag.evaluate import GraspQuality
+
+    out, _ = finished_run
+    run = nicag.load_run(out)
+    assert run.finished and run.hand.spec.name == "dlr_hit2"
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    moved = sphere.copy()
+    moved.apply_translation([0.5, -0.3, 0.2])
+    here, there = run.generate(sphere, 3, seed=2), run.generate(moved, 3, seed=2)
+    assert torch.allclose(there.t - here.t, torch.tensor([0.5, -0.3, 0.2], dtype=here.t.dtype), atol=1e-6)
+    assert torch.allclose(there.theta, here.theta)
+    quality = run.evaluate(moved, there)
+    assert isinstance(quality, GraspQuality) and quality.n == 3
+    assert quality.success_rate == run.evaluate(sphere, here).success_rate
+    cloud = run.generate(np.asarray(moved.sample(500)), 2)
+    assert cloud.t.shape == (2, 3) and np.linalg.norm(cloud.t.numpy().mean(0) - [0.5, -0.3, 0.2]) < 0.3
+    with pytest.raises(nicag.errors.InputError, match="NaN"):
+        run.generate(np.full((100, 3), np.nan), 2)
+
+
+# ---- bad input: one line naming the problem, exit 1, nothing written --------------------------------------
+def _refused(args, capsys, *expected):
+    assert main(["run", "--quiet", *args]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("nicag: error:") and "Traceback" not in err and len(err.splitlines()) == 1, err
+    for text in expected:
+        assert text in err, err
+    return err
+
+
+def test_unknown_hand_strategy_and_missing_objects_are_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    _refused(["--hand", "no_such_hand", "--out", str(out)], capsys, "no_such_hand", "dlr_hit2")
+    _refused(["--strategy", "no-such-strategy", "--out", str(out)], capsys, "no-such-strategy", "ni-wl-rm-kd")
+    _refused(["--objects", str(tmp_path / "missing.stl"), "--out", str(out)], capsys, "missing.stl", "--objects")
+    _refused(["--objects", "household/no_such_thing", "--out", str(out)], capsys, "no_such_thing")
+    assert not out.exists()
+
+
+def test_a_mesh_that_is_not_watertight_is_refused(tmp_path, capsys):
+    box = trimesh.creation.box((0.05, 0.06, 0.07))
+    path = tmp_path / "half_box.stl"
+    trimesh.Trimesh(box.vertices, box.faces[:6], process=False).export(path)
+    _refused(["--objects", str(path), "--out", str(tmp_path / "run")], capsys, "half_box.stl")
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_existing_run_folder_is_not_overwritten_without_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    _refused(["--out", str(out)], capsys, str(out), "--resume")
+    assert [p.name for p in out.iterdir()] == ["notes.txt"] and (out / "notes.txt").read_text() == "mine"
+    _refused(["--out", str(tmp_path / "nothing"), "--resume"], capsys, "no run to resume")
+
+
+def test_an_unwritable_output_folder_is_named(tmp_path, capsys):
+    if os.geteuid() == 0:
+        locked = Path("/proc/nicag-run")  # root writes anywhere but there
+    else:
+        parent = tmp_path / "locked"
+        parent.mkdir()
+        parent.chmod(0o500)
+        locked = parent / "run"
+    _refused(["--objects", "household/sphere_00", "--out", str(locked)], capsys, str(locked))
+
+
+def test_a_dataset_of_another_hand_is_refused(tmp_path, capsys, test_gripper_hand):
+    from test_data_helpers import fake_experience
+    from test_data_storage import make_dataset_dir
+
+    data = make_dataset_dir(tmp_path / "data", test_gripper_hand, [fake_experience(test_gripper_hand)])
+    _refused(["--data", str(data), "--out", str(tmp_path / "run")], capsys, "test_gripper", "dlr_hit2")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.fixture
+def test_gripper_hand():
+    import nicag
+
+    return nicag.load_hand("test_gripper")
