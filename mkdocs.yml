@@ -44,6 +44,7 @@ nav:
       - Continual learning: continual.md
       - Metrics: metrics.md
   - Application layer:
+      - "The closed loop: nicag run": run.md
       - Simulation: simulation.md
       - Contact: contact.md
       - Judging grasps: evaluation.md
