@@ -12,10 +12,15 @@ import numpy as np
 
 from nicag._fields import check_field_names
 from nicag.errors import HandSpecError, InputError
-from nicag.urdf import MOVABLE_JOINT_TYPES, UrdfInfo, read_urdf
+from nicag.urdf import MOVABLE_JOINT_TYPES, MissingGeometryError, UrdfInfo, read_urdf
 
 DEFAULT_SURFACE_POINTS = 1536
 SURFACE_CHUNK = 16
+UNIT_TOLERANCE = 1e-3  # how far from length 1 a given palm_normal may be
+
+
+class ApproachError(HandSpecError, InputError):
+    """A hand's approach direction is missing, not a unit vector, or points into its palm."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,20 @@ class HandSpec:
         if int(self.surface_points) < SURFACE_CHUNK:
             raise HandSpecError(f"hand {self.name!r}: surface_points must be at least {SURFACE_CHUNK}")
         set_("metadata", dict(self.metadata))
+        if self.metadata.get("palm_normal") is not None:
+            self._check_palm_normal(self.metadata["palm_normal"])
+
+    def _check_palm_normal(self, value) -> None:
+        try:
+            normal = np.array(value, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ApproachError(f"hand {self.name!r}: metadata palm_normal must be 3 numbers, got {value!r}") from None
+        if normal.shape != (3,) or not np.isfinite(normal).all():
+            raise ApproachError(f"hand {self.name!r}: metadata palm_normal must be 3 finite numbers, got {value!r}")
+        length = float(np.linalg.norm(normal))
+        if abs(length - 1.0) > UNIT_TOLERANCE:
+            raise ApproachError(f"hand {self.name!r}: metadata palm_normal {tuple(normal.tolist())} must be a unit "
+                                f"vector (its length is {length:.4g})")
 
     def couple(self, theta):
         """A copy of theta (..., dof) with every coupled joint set from its source.
@@ -146,7 +165,8 @@ class HandSpec:
 
         Defaults: joints in file order (revolute and prismatic), their limits, effort,
         velocity and damping, couplings from <mimic> tags, every link with collision
-        geometry, leaf links as fingertips.
+        geometry (visual geometry when the URDF has no collision shapes), leaf links as
+        fingertips.
         """
         info = read_urdf(path)
         check_field_names(cls, overrides, exclude=("name", "urdf"), error=HandSpecError)
@@ -187,9 +207,15 @@ class HandSpec:
             unknown = [link for link in getattr(self, key) if link not in info.geometry]
             if unknown:
                 raise HandSpecError(f"hand {self.name!r}: {key} names links not in the URDF: {', '.join(unknown)}")
+        if not self.geometry_links:
+            bare = [link for link in info.links if not info.geometry[link]]
+            raise MissingGeometryError(
+                f"{info.path}: hand {self.name!r} has no geometry to make its surface from: no <collision> or "
+                f"<visual> shape on {'its links ' if len(bare) > 1 else 'link '}{', '.join(bare)}")
         bare = [link for link in self.geometry_links if not info.geometry[link]]
         if bare:
-            raise HandSpecError(f"hand {self.name!r}: geometry_links without collision geometry: {', '.join(bare)}")
+            raise HandSpecError(f"hand {self.name!r}: geometry_links without {info.geometry_source} geometry: "
+                                f"{', '.join(bare)}")
 
     # ---- queries -------------------------------------------------------------------
     @property
@@ -262,6 +288,59 @@ class Hand:
             return joint.name if joint is not None and joint.type != "fixed" else name
 
         return {link: finger(link) for link in info.links}
+
+    @cached_property
+    def approach(self) -> np.ndarray:
+        """(3,) unit vector in the hand base frame along which the hand moves onto an object.
+
+        Found from the geometry: from the palm's centre (the area centroid of the links of
+        no finger, with the hand closed; the base frame's origin when the palm has no
+        shape) to the centroid of the closed fingertips, where a grasped object sits. A
+        `palm_normal` in the metadata is used instead, after a check that it does not point
+        into the palm (more than 90 degrees from that direction). ApproachError when the
+        geometry gives no direction and no palm_normal is given, or the one given points
+        into the palm.
+        """
+        spec = self.spec
+        found = self._palm_to_fingers()
+        given = spec.metadata.get("palm_normal")
+        if given is not None:
+            normal = np.asarray(given, dtype=np.float64)
+            normal = normal / np.linalg.norm(normal)
+            if found is not None and float(normal @ found) < 0:
+                raise ApproachError(
+                    f"hand {spec.name!r}: metadata palm_normal {tuple(np.round(normal, 4).tolist())} points into the "
+                    f"palm (the closed fingertips lie toward {tuple(np.round(found, 3).tolist())} from it); reverse it")
+            return normal
+        if found is None:
+            raise ApproachError(
+                f"hand {spec.name!r}: its approach direction cannot be found from its geometry (the closed fingertips "
+                f"are at the palm's centre); add metadata palm_normal=(x, y, z), the unit vector from the palm toward "
+                f"a grasped object in the frame of link {self.urdf_info.root_link!r}")
+        return found
+
+    def _palm_to_fingers(self) -> np.ndarray | None:
+        """Unit vector from the palm's centre to the closed fingertips' centroid, or None when
+        they are closer than 2% of the hand's size."""
+        meshes = self.link_meshes(self.spec.closed)
+        fingers = self.link_fingers
+        palm = [mesh for link, mesh in meshes.items() if fingers.get(link) is None]
+        centre = _area_centroid(palm) if palm else np.zeros(3)
+        if self.spec.fingertip_links:
+            import torch
+
+            kin = self.kinematics(dtype=torch.float64)
+            with torch.no_grad():
+                tips = kin.fingertips(torch.tensor(self.spec.closed)).numpy().mean(0)
+        else:
+            carried = [mesh for link, mesh in meshes.items() if fingers.get(link) is not None]
+            if not carried:
+                return None
+            tips = _area_centroid(carried)
+        vector = tips - centre
+        size = float(np.ptp(np.concatenate([m.vertices for m in meshes.values()]), axis=0).max())
+        length = float(np.linalg.norm(vector))
+        return vector / length if length > 0.02 * size else None
 
     @cached_property
     def pinocchio_model(self):
@@ -348,6 +427,13 @@ class Hand:
             raise InputError(f"a hand mesh is made for one grasp, got a batch of shape {tuple(grasp.batch_shape)}")
         self.check_theta(grasp.theta, "grasp theta")
         return grasp[0] if grasp.batch_shape else grasp
+
+
+def _area_centroid(meshes) -> np.ndarray:
+    """The centroid of the surfaces of trimeshes, weighted by area (exact for symmetric shapes)."""
+    centres = np.concatenate([m.triangles_center for m in meshes])
+    areas = np.concatenate([m.area_faces for m in meshes])
+    return (centres * areas[:, None]).sum(0) / areas.sum()
 
 
 def load_hand(name_or_spec: "str | HandSpec | Hand") -> Hand:

@@ -2,11 +2,14 @@
 
 Pinocchio builds the kinematic model; this reader supplies what Pinocchio does not
 expose in a convenient form: the file order of joints, mimic tags, dynamics, and
-the collision geometry of each link.
+the collision geometry of each link. A URDF with no collision geometry at all (many
+published descriptions carry only visual shapes) gives its visual geometry instead, and
+says so once in the `nicag.urdf` log.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -14,15 +17,23 @@ from pathlib import Path
 
 import numpy as np
 
-from nicag.errors import URDFError
+from nicag.errors import InputError, URDFError
+
+log = logging.getLogger(__name__)
+_told_visual: set = set()  # URDFs whose visual fallback was logged already
 
 MOVABLE_JOINT_TYPES = ("revolute", "prismatic")
 SUPPORTED_JOINT_TYPES = MOVABLE_JOINT_TYPES + ("fixed",)
 
 
+class MissingGeometryError(URDFError, InputError):
+    """A hand's URDF has no collision or visual geometry to make its surface from."""
+
+
 @dataclass(frozen=True)
 class Geometry:
-    """One collision shape of a link, in the link frame."""
+    """One collision shape of a link (a visual one when the URDF has no collision shapes), in
+    the link frame."""
 
     kind: str  # "box" | "cylinder" | "sphere" | "mesh"
     origin: np.ndarray  # (4, 4) pose of the shape in the link frame
@@ -56,6 +67,7 @@ class UrdfInfo:
     links: tuple[str, ...]
     joints: tuple[JointInfo, ...]
     geometry: dict[str, tuple[Geometry, ...]] = field(default_factory=dict)
+    geometry_source: str = "collision"  # "visual" when the URDF has no collision geometry
 
     @property
     def movable_joints(self) -> tuple[JointInfo, ...]:
@@ -126,7 +138,7 @@ def resolve_mesh_path(filename: str, urdf_path: Path) -> Path:
 
 
 def _geometry(link_name: str, element: ET.Element, path: Path) -> Geometry:
-    what = f"link {link_name!r} collision"
+    what = f"link {link_name!r} {element.tag}"
     origin = _origin(element.find("origin"), what, path)
     geom = element.find("geometry")
     if geom is None or len(geom) == 0:
@@ -230,6 +242,17 @@ def read_urdf(path: str | Path) -> UrdfInfo:
         geometry[name] = tuple(_geometry(name, c, path) for c in link.findall("collision"))
     if not links:
         raise URDFError(f"{path}: no <link> elements")
+    source = "collision"
+    if not any(geometry.values()):
+        # no collision shape anywhere: the visual shapes are the best description of the surface
+        visual = {link.get("name"): tuple(_geometry(link.get("name"), v, path) for v in link.findall("visual"))
+                  for link in root.findall("link")}
+        if any(visual.values()):
+            geometry, source = visual, "visual"
+            if path.resolve() not in _told_visual:
+                _told_visual.add(path.resolve())
+                log.warning("%s: no link has <collision> geometry; using the <visual> geometry as the hand's "
+                            "surface and collision shapes", path)
     joints = tuple(_joint(j, path) for j in root.findall("joint"))
     names = [j.name for j in joints]
     duplicated = sorted({n for n in names if names.count(n) > 1})
@@ -246,10 +269,10 @@ def read_urdf(path: str | Path) -> UrdfInfo:
     roots = [name for name in links if name not in children]
     if len(roots) != 1:
         raise URDFError(f"{path}: expected one root link, found {roots or 'none (a cycle)'}")
-    if not any(j.type == "revolute" for j in joints):
-        raise URDFError(f"{path}: has no revolute joints, so it cannot be a hand")
+    if not any(j.type in MOVABLE_JOINT_TYPES for j in joints):
+        raise URDFError(f"{path}: has no revolute joints and no prismatic joints, so it cannot be a hand")
     movable = {j.name for j in joints if j.type in MOVABLE_JOINT_TYPES}
     for j in joints:
         if j.mimic and j.mimic[0] not in movable:
             raise URDFError(f"{path}: joint {j.name!r} mimics {j.mimic[0]!r}, which is not a movable joint")
-    return UrdfInfo(path.resolve(), root.get("name", path.stem), roots[0], tuple(links), joints, geometry)
+    return UrdfInfo(path.resolve(), root.get("name", path.stem), roots[0], tuple(links), joints, geometry, source)

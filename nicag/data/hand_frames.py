@@ -14,8 +14,8 @@ import numpy as np
 class HandFrames:
     """Approach axis, grasp centre and finger chains of a hand, in its base frame.
 
-    approach: unit palm normal (`metadata["palm_normal"]`, else the mean fingertip motion
-    from the pre-grasp to the closed configuration). centre: the point the object is aimed
+    approach: unit palm normal (`Hand.approach`: the checked `metadata["palm_normal"]`, else
+    the direction from the palm to the closed fingertips). centre: the point the object is aimed
     at (the centroid of the fingertips in the closed configuration). reach: the largest
     distance of a hand surface point from the centre, with the fingers open.
     fingers: {name: theta indices} for each finger (`Hand.link_fingers`), and under None
@@ -51,15 +51,9 @@ def hand_frames(hand) -> HandFrames:
     kin = hand.kinematics(dtype=torch.float64)
     pregrasp, closed = torch.tensor(spec.pregrasp), torch.tensor(spec.closed)
     with torch.no_grad():
-        if spec.fingertip_links:
-            tips_open, tips_closed = kin.fingertips(pregrasp).numpy(), kin.fingertips(closed).numpy()
-        else:
-            tips_open, tips_closed = kin.surface_points(pregrasp).numpy(), kin.surface_points(closed).numpy()
+        tips_closed = (kin.fingertips(closed) if spec.fingertip_links else kin.surface_points(closed)).numpy()
         surface = kin.surface_points(pregrasp).numpy()
-    normal = spec.metadata.get("palm_normal")
-    approach = np.asarray(normal, dtype=np.float64) if normal is not None else (tips_closed - tips_open).mean(0)
-    norm = float(np.linalg.norm(approach))
-    approach = approach / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+    approach = np.array(hand.approach, dtype=np.float64)
     centre = tips_closed.mean(0)
     reach = float(np.linalg.norm(surface - centre, axis=1).max())
 

@@ -63,7 +63,7 @@ class OptimizeConfig(SynthesizerConfig):
 
     batch_size: int = 128  # poses optimized together
     steps: int = 300  # annealing steps per batch
-    contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more)
+    contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more; at most the hand's)
     pad_links: int = 2  # last links of each finger that carry a pad
     # initialization
     aim_spread: float = 0.1  # std of the aim point, as a fraction of the object's extents
@@ -168,12 +168,21 @@ class GraspOptimizer(Synthesizer):
         config = self.config
         self.spheres = hand_spheres(self.hand, self.frames, config.pad_links)
         others = np.flatnonzero(self.spheres.pad_finger != self.spheres.opposing)
-        if config.contacts - 1 > len(others):
-            raise InputError(f"OptimizeConfig.contacts is {config.contacts}, but hand {self.hand.spec.name!r} has "
-                             f"only {len(others)} pads outside its opposing finger")
+        if not len(others):
+            raise InputError(f"hand {self.hand.spec.name!r} has no contact pads outside its opposing finger: "
+                             f"optimization needs two fingers with geometry")
+        # a hand with fewer pads (a two-finger gripper) pulls all it has onto the object
+        self._contacts = min(config.contacts, 1 + len(others))
         own = np.flatnonzero((self.spheres.pad_finger == self.spheres.opposing) & self.spheres.pad_distal)
         self._anchor, self._others = int(own[-1]), others
         self._finger_pads = _pad_centre(self.hand, self.spheres, others)
+        # joint steps are in radians; a prismatic joint moves by that share of its range
+        # instead (0.05 m a step would cross a gripper's whole stroke)
+        spec = self.hand.spec
+        info = self.hand.urdf_info
+        span = np.where(np.isfinite(spec.upper - spec.lower), spec.upper - spec.lower, 1.0)
+        self._joint_unit = np.array([span[spec.index(n)] if info.joint(n).type == "prismatic" else 1.0
+                                     for n in spec.free_joints])
 
     def energy(self, obj, seed: int = 0, dtype=None):
         """The GraspEnergy of `obj` under this config (float32 unless dtype is given)."""
@@ -222,7 +231,7 @@ class GraspOptimizer(Synthesizer):
         blend = c.preshape[0] + (c.preshape[1] - c.preshape[0]) * uniform(batch, 1)
         theta = pregrasp + blend * (closed - pregrasp) + (2 * uniform(batch, len(free)) - 1) * c.joint_noise * span
         theta = torch.minimum(torch.maximum(theta, lower), upper)
-        picks = torch.argsort(uniform(batch, len(self._others)), dim=-1)[:, :c.contacts - 1]
+        picks = torch.argsort(uniform(batch, len(self._others)), dim=-1)[:, :self._contacts - 1]
         others = torch.as_tensor(self._others)[picks]
         contacts = torch.cat([torch.full((batch, 1), self._anchor, dtype=torch.long), others], dim=-1)
         return t, matrix_to_rot6d(rotation), theta, contacts
@@ -246,8 +255,17 @@ class GraspOptimizer(Synthesizer):
         t = (turn @ t[..., None]).squeeze(-1) + torch.randn(batch, 3, generator=generator, dtype=dtype) * \
             c.perturb_translation
         r6 = matrix_to_rot6d(turn @ rot6d_to_matrix(r6))
-        free = free + torch.randn(free.shape, generator=generator, dtype=dtype) * c.perturb_joints
+        free = free + torch.randn(free.shape, generator=generator, dtype=dtype) * self._joint_step(c.perturb_joints, dtype)
         return t, r6, free, contacts
+
+    def _joint_step(self, radians: float, dtype):
+        """A joint step of `radians` for each free joint: the number itself when every
+        joint is revolute, else (F,) with prismatic joints scaled to their ranges."""
+        import torch
+
+        if (self._joint_unit == 1.0).all():
+            return radians
+        return torch.tensor(radians * self._joint_unit, dtype=dtype)
 
     def optimize(self, energy, obj, batch: int, generator, start: tuple | None = None) -> dict:
         """One annealed batch: {t, r6, free, contacts, energy, terms} (float64 tensors).
@@ -259,7 +277,7 @@ class GraspOptimizer(Synthesizer):
         from nicag.data.anneal import Schedule, anneal
 
         c = self.config
-        steps = (c.step_translation, c.step_rotation, c.step_joints)
+        steps = (c.step_translation, c.step_rotation, self._joint_step(c.step_joints, energy.dtype))
         if start is None:
             t, r6, free, contacts = self.initial_poses(obj, batch, generator)
             schedule = Schedule(c.steps, steps, c.final_step, c.temperature, c.noise, c.rms_decay)

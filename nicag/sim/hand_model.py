@@ -50,6 +50,8 @@ def hand_spec(hand, config: SimConfig) -> mujoco.MjSpec:
     spec.compiler.boundinertia = 1e-10
     spec.compiler.balanceinertia = True
     _resolve_meshes(spec, info)
+    if info.geometry_source == "visual":
+        _add_shapes(spec, info)  # MuJoCo reads only <collision> from a URDF
     _set_options(spec, config)
     _add_couplings(spec, hand.spec, config)
     _add_servos(spec, hand.spec, config)
@@ -169,6 +171,30 @@ def _add_lighting(spec: mujoco.MjSpec) -> None:
     light.pos = [0.4, -0.4, 1.0]
     light.dir = [-0.4, 0.4, -1.0]
     light.diffuse = [0.4, 0.4, 0.4]
+
+
+_GEOM_TYPES = {"box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+               "sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "mesh": mujoco.mjtGeom.mjGEOM_MESH}
+
+
+def _add_shapes(spec: mujoco.MjSpec, info) -> None:
+    """Geoms for the shapes nicag's URDF reader found (its visual ones, when the URDF has no
+    collision geometry), so the simulated hand has the surface the rest of nicag uses."""
+    for link, shapes in info.geometry.items():
+        body = spec.body(link)
+        for k, shape in enumerate(shapes):
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(shape.origin[:3, :3]).reshape(-1))
+            geom = body.add_geom(type=_GEOM_TYPES[shape.kind], pos=shape.origin[:3, 3], quat=quat)
+            if shape.kind == "box":
+                geom.size = [v / 2 for v in shape.size]
+            elif shape.kind == "cylinder":
+                geom.size = [shape.size[0], shape.size[1] / 2, 0.0]
+            elif shape.kind == "sphere":
+                geom.size = [shape.size[0], 0.0, 0.0]
+            else:
+                mesh = spec.add_mesh(name=f"nicag_{link}_{k}", file=str(shape.mesh_path), scale=list(shape.scale))
+                geom.meshname = mesh.name
 
 
 def _bodies(body):

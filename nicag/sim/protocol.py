@@ -49,26 +49,10 @@ def quiet_mujoco():
 
 
 def approach_direction(hand) -> np.ndarray:
-    """Unit vector in the hand base frame along which the hand moves onto an object.
-
-    The hand's `palm_normal` metadata when given; otherwise the mean motion of the
-    fingertips from the pre-grasp to the closed configuration; +z as a last resort.
-    """
-    normal = hand.spec.metadata.get("palm_normal")
-    if normal is not None:
-        vector = np.asarray(normal, dtype=np.float64)
-    else:
-        import torch
-
-        vector = np.zeros(3)
-        if hand.spec.fingertip_links:
-            kin = hand.kinematics(dtype=torch.float64)
-            with torch.no_grad():
-                open_ = kin.fingertips(torch.tensor(hand.spec.pregrasp)).numpy()
-                closed = kin.fingertips(torch.tensor(hand.spec.closed)).numpy()
-            vector = (closed - open_).mean(0)
-    norm = float(np.linalg.norm(vector))
-    return vector / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+    """Unit vector in the hand base frame along which the hand moves onto an object:
+    `Hand.approach`, the hand's checked `palm_normal` metadata when given, else the
+    direction from its palm to its closed fingertips."""
+    return np.array(hand.approach, dtype=np.float64)
 
 
 def _rotation(quat: np.ndarray) -> np.ndarray:
