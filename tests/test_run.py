@@ -207,3 +207,21 @@ def test_gripper_hand():
     import nicag
 
     return nicag.load_hand("test_gripper")
+
+
+def test_resume_with_other_options_names_the_difference(tmp_path, capsys):
+    from nicag.jobs import Job
+    from nicag.run.loop import prepare
+    from nicag.io import write_text_atomic
+
+    # a run folder's record, as `nicag run` writes it before its first experience
+    out = tmp_path / "run"
+    setup = prepare(objects="household/sphere_00", unseen="none", preset="tiny", workers=1)
+    from nicag.run.inputs import objects_digest
+
+    job = Job("nicag run", {"objects": {"path": None, "sha256": objects_digest(setup.objects)},
+                            "unseen": {"path": None, "sha256": objects_digest(setup.unseen)}}, setup.options())
+    write_text_atomic(out / "job.json", json.dumps(job.record()))
+    _refused(["--objects", "household/sphere_00", "--unseen", "none", "--preset", "tiny", "--workers", "1",
+              "--seed", "3", "--out", str(out), "--resume"], capsys, "seed: 0, now 3", "new --out folder")
+    assert sorted(p.name for p in out.iterdir()) == ["job.json"]

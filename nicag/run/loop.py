@@ -517,9 +517,15 @@ def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, 
     if exists and not resume:
         raise InputError(f"{out}: exists and is not empty; give --resume to continue the run in it, "
                          "or choose a new folder")
-    if resume and read_job(out) is None:
-        raise InputError(f"{out}: holds no run to resume" + ("" if out.exists() else " (it does not exist)"))
-    claim = claim_folder(out, job, restart_flag="a new --out folder")
+    if resume:
+        record = read_job(out) if out.is_dir() else None
+        if record is None:
+            raise InputError(f"{out}: holds no run to resume" + ("" if out.exists() else " (it does not exist)"))
+        differences = job.differences(record) if record.get("command") == job.command else []
+        if differences:
+            raise InputError(f"{out}: holds a run with other inputs or options ({'; '.join(differences)}); "
+                             "resume it with the same ones, or choose a new --out folder")
+    claim = claim_folder(out, job)
     with claim.writing():
         from nicag.io import write_text_atomic
 
