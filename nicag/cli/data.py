@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
     make.add_argument("--points", type=count, metavar="N", help="points per object cloud (default 1024)")
     make.add_argument("--workers", type=count, metavar="N", help="processes (default: every core)")
     make.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    make.add_argument("--give-up-after", type=int, default=None, metavar="N",
+                      help="stop with the commonest rejection reasons when the first N objects give no grasp at all "
+                           "(default 3; 0: never)")
     make.add_argument("--ray", action="store_true", help="run objects as Ray tasks when Ray is installed")
     make.add_argument("--quiet", action="store_true", help="no progress bar")
     make.add_argument("--restart", action="store_true",
@@ -67,17 +70,20 @@ def add_parser(sub) -> None:
 
 
 def run_make(args) -> int:
-    from nicag.data.make import make_dataset
+    from nicag.data.make import GIVE_UP_AFTER_EMPTY, make_dataset
     from nicag.errors import InputError
 
     if args.objects == "folder" and not args.objects_path:
         raise InputError("--objects folder needs --objects-path DIR, the folder of mesh files")
+    give_up = GIVE_UP_AFTER_EMPTY if args.give_up_after is None else args.give_up_after
+    if give_up < 0:
+        raise InputError(f"--give-up-after must be 0 or more, got {give_up}")
     params = {"path": args.objects_path} if args.objects_path else None
     dataset = make_dataset(
         args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
         grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,
         object_params=params, synthesizer=args.synthesizer, use_ray=args.ray, progress=not args.quiet,
-        restart=args.restart, log=lambda message: print(message, file=sys.stderr),
+        restart=args.restart, log=lambda message: print(message, file=sys.stderr), give_up_after_empty=give_up,
     )
     summary = dataset.summary()
     print(f"{dataset.path}: {summary['experiences']} experiences, {summary['grasps']} grasps"

@@ -3,7 +3,9 @@
 Objects are taken in the set's order; each is synthesized in a worker process (or a Ray
 task), and results are committed in that same order: the experience file is written
 atomically, then the manifest. An object with fewer than `min_grasps` grasps is recorded
-as skipped. The run stops when `objects_limit` objects are kept or the set runs out. A
+as skipped. The run stops when `objects_limit` objects are kept or the set runs out, and
+with a DatasetError naming the commonest rejection reasons when the first
+`give_up_after_empty` objects all give no grasp at all (a hand that cannot grasp). A
 killed run, started again with the same settings, continues after the last committed
 object; a finished dataset is left as it is. The result does not depend on the number of
 workers: each object has its own seed, and commits follow the set's order.
@@ -25,6 +27,9 @@ from nicag.data.optimize import OptimizeConfig
 from nicag.data.synthesis import SynthesisConfig, _jsonable
 from nicag.errors import InputError
 from nicag.objects.household import DEFAULT_COUNT as HOUSEHOLD_COUNT
+
+# objects in a row, from the start, that give no grasp before a run gives up on the hand
+GIVE_UP_AFTER_EMPTY = 3
 
 # the default synthesizer: under the six-direction success test, sample and close finds too
 # few grasps for the quick preset's budget (benchmarks/README.md, "Grasp synthesis")
@@ -153,6 +158,7 @@ def make_dataset(
     stop_after: int | None = None,
     log: Callable[[str], None] | None = None,
     restart: bool = False,
+    give_up_after_empty: int | None = GIVE_UP_AFTER_EMPTY,
 ):
     """Make (or finish) the dataset in folder `out` and return it as a GraspDataset.
 
@@ -164,7 +170,9 @@ def make_dataset(
     dataset stays incomplete and a later call continues). use_ray: run objects as Ray tasks
     when Ray is installed (processes otherwise). The folder records its job (nicag.jobs):
     other settings or objects are refused naming the difference, unless `restart`, which
-    deletes the folder and starts over.
+    deletes the folder and starts over. When the first `give_up_after_empty` objects all
+    give no grasp (None or 0: never), the run stops with a DatasetError listing the
+    commonest rejection reasons and what to check; what was committed is kept.
     """
     from nicag.data.storage import (GraspDataset, experience_file_name, new_manifest, read_manifest,
                                     write_experience, write_manifest, OBJECTS_DIR, MANIFEST)
@@ -173,6 +181,10 @@ def make_dataset(
     say = log or (lambda message: None)
     p = resolve_preset(preset)
     hand = load_hand(hand)
+    hand.approach  # a hand without a usable approach direction fails here, not in every worker
+    if give_up_after_empty is not None and (isinstance(give_up_after_empty, bool) or
+                                            not isinstance(give_up_after_empty, int) or give_up_after_empty < 0):
+        raise InputError(f"give_up_after_empty must be a non-negative integer or None, got {give_up_after_empty!r}")
     limit = _positive(p.objects_limit if objects_limit is None else objects_limit, "objects_limit")
     per_object = _positive(p.grasps if grasps is None else grasps, "grasps")
     minimum = min(per_object, _positive(p.min_grasps if min_grasps is None else min_grasps, "min_grasps"))
@@ -215,6 +227,12 @@ def make_dataset(
     if kept and tasks:
         say(f"{out}: resuming at object {len(done) + 1} of {len(names)} ({kept} of {limit} kept so far)")
 
+    def give_up_if_empty() -> None:
+        if give_up_after_empty and tasks and _nothing_yet(manifest, give_up_after_empty):
+            raise DatasetError(_nothing_found(out, hand, manifest["skipped"][:give_up_after_empty]))
+
+    give_up_if_empty()  # a resumed run that had already given up
+
     from tqdm.auto import tqdm
 
     bar = tqdm(total=limit * per_object, initial=kept * per_object, desc="grasps", unit="grasp",
@@ -245,11 +263,14 @@ def make_dataset(
             on_grasps(-len(experience))  # the bar counts grasps that will be in the dataset
             manifest["skipped"].append({"name": name, "seed": seed_, "grasps": len(experience),
                                         "reason": f"{len(experience)} grasps, fewer than {minimum}", **figures})
-            say(f"{name}: skipped, {len(experience)} grasps in {figures['attempts']} candidates")
+            reasons = _top_rejections([figures])
+            say(f"{name}: skipped, {len(experience)} grasps in {figures['attempts']} candidates"
+                + (f" (most rejected for: {reasons})" if reasons and not len(experience) else ""))
         committed += 1
         manifest["order"] = _stream_order([e["name"] for e in manifest["experiences"]], seed)
         manifest["complete"] = kept >= limit
         write_manifest(out, manifest)
+        give_up_if_empty()
 
     try:
         runner = _run_ray if use_ray and _ray_available(log) else _run_processes
@@ -380,6 +401,36 @@ def _run_ray(tasks, workers, commit, on_grasps, finished, may_start, progress) -
 
 
 # ---- helpers ---------------------------------------------------------------------------------
+def _nothing_yet(manifest: dict, count: int) -> bool:
+    """True when nothing is kept and the first `count` objects committed gave no grasp."""
+    skipped = manifest["skipped"]
+    return (not manifest["experiences"] and len(skipped) >= count
+            and all(int(s.get("grasps", 0)) == 0 for s in skipped[:count]))
+
+
+def _top_rejections(records, top: int = 3) -> str:
+    """"reason (count), ..." of the commonest rejections over synthesis records."""
+    totals: dict[str, int] = {}
+    for record in records:
+        for reason, count in (record.get("rejections") or {}).items():
+            totals[reason] = totals.get(reason, 0) + int(count)
+    ranked = sorted(totals.items(), key=lambda item: (-item[1], item[0]))[:top]
+    return ", ".join(f"{reason} ({count})" for reason, count in ranked)
+
+
+def _nothing_found(out: Path, hand, skipped: list) -> str:
+    """The one-line reason a run gives up on a hand that grasped none of the first objects."""
+    attempts = sum(int(s.get("attempts", 0)) for s in skipped)
+    names = ", ".join(s["name"] for s in skipped)
+    reasons = _top_rejections(skipped) or "none recorded"
+    approach = ", ".join(f"{v:.2f}" for v in hand.approach)
+    return (f"{out}: hand {hand.spec.name!r} found no grasp on the first {len(skipped)} objects ({names}) in "
+            f"{attempts} candidates; most rejected for: {reasons}. Check the hand's approach direction (now "
+            f"({approach}) in its base frame; set metadata palm_normal if it does not point from the palm toward "
+            f"a grasped object), its joint limits and closed configuration, and that the objects are sizes its "
+            f"fingers can close around")
+
+
 def _synthesis_config(preset: DataPreset, name: str, synthesis):
     """The config `name` runs with: the preset's, the class defaults changed by a dict, or the one given."""
     from nicag import plugins
