@@ -50,7 +50,25 @@ def run_train(args) -> int:
         print(f"wrote {args.out}/model.pt, log.jsonl, loss.png, summary.json")
     if summary.get("warning"):
         print(f"warning: {summary['warning']}", file=sys.stderr)
+    collapse = check_collapse(args.data, Path(args.out) / "model.pt")
+    if collapse:
+        print(f"warning: {collapse}", file=sys.stderr)
     return 0
+
+
+def check_collapse(data_dir, checkpoint, n: int = 32) -> str:
+    """The collapse warning of a trained model on its dataset's objects ("" when its
+    grasps differ), with the last validation KL of its training history."""
+    from nicag.data.storage import open_dataset
+    from nicag.model.checkpoint import load_checkpoint
+    from nicag.model.collapse import collapse_check
+
+    model = load_checkpoint(checkpoint)
+    dataset = open_dataset(data_dir, verify=False)
+    clouds = {name: dataset.experience(name).points for name in dataset.order}
+    history = (getattr(model, "checkpoint_extra", None) or {}).get("history") or []
+    kl = next((r["val_kl"] for r in reversed(history) if "val_kl" in r), None)
+    return collapse_check(model, clouds, n=n, kl=kl).warning()
 
 
 def run_generate(args) -> int:
