@@ -63,7 +63,7 @@ class OptimizeConfig(SynthesizerConfig):
 
     batch_size: int = 128  # poses optimized together
     steps: int = 300  # annealing steps per batch
-    contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more; at most the hand's)
+    contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more; the default is capped at the hand's)
     pad_links: int = 2  # last links of each finger that carry a pad
     # initialization
     aim_spread: float = 0.1  # std of the aim point, as a fraction of the object's extents
@@ -171,7 +171,11 @@ class GraspOptimizer(Synthesizer):
         if not len(others):
             raise InputError(f"hand {self.hand.spec.name!r} has no contact pads outside its opposing finger: "
                              f"optimization needs two fingers with geometry")
-        # a hand with fewer pads (a two-finger gripper) pulls all it has onto the object
+        default = OptimizeConfig.__dataclass_fields__["contacts"].default
+        if config.contacts - 1 > len(others) and config.contacts != default:
+            raise InputError(f"OptimizeConfig.contacts is {config.contacts}, but hand {self.hand.spec.name!r} has "
+                             f"only {len(others)} pads outside its opposing finger")
+        # under the default, a hand with fewer pads (a two-finger gripper) pulls all it has onto the object
         self._contacts = min(config.contacts, 1 + len(others))
         own = np.flatnonzero((self.spheres.pad_finger == self.spheres.opposing) & self.spheres.pad_distal)
         self._anchor, self._others = int(own[-1]), others
