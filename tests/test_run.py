@@ -59,6 +59,9 @@ def test_the_run_folder_holds_checkpoints_metrics_report_and_pictures_that_agree
     assert checkpoints == ["experience_000.pt", "experience_001.pt"]
     records = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["key"] for r in records] == experiences
+    for r in records:  # the collapse check ran after every experience; its warning is in the report
+        assert isinstance(r["collapse"], str)
+        assert not r["collapse"] or r["collapse"] in (out / "report.md").read_text()
     # the loss matrix is the records' test losses, and the tables are the last record's judging
     assert summary["R"][1] == records[1]["test_losses"] and summary["R"][0][0] == records[0]["test_losses"][0]
     assert summary["final"]["seen"] == records[-1]["seen"] and list(summary["final"]["unseen"]) == ["adversarial/c0_d0"]

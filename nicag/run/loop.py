@@ -433,6 +433,7 @@ class ClosedLoop:
         torch.save(model.state_dict(), buffer)
         blob = (model.config.to_dict(), buffer.getvalue())
         seen = list(dict.fromkeys(e["object"] for e in state["experiences"]))
+        collapse = self._collapse_warning(model, stream)
         judged = self.judge(seen + [o.name for o in setup.unseen], blob, f"judge {k + 1}/{total}")
         requeued = []
         waiting = {q["object"] for q in state["queue"]}
@@ -453,12 +454,27 @@ class ClosedLoop:
         state["records"].append({
             "experience": k, "key": key, "object": item["object"], "round": item["round"],
             "train_seconds": round(seconds, 3), "epochs": epochs,
-            "final_val": strategy.history[-1].get("val_total") if strategy.history else None,
+            "best_val_loss": min((h["val_loss"] for h in strategy.history if "val_loss" in h), default=None),
             "test_losses": losses,
             "seen": {n: judged[n] for n in seen},
             "unseen": {o.name: judged[o.name] for o in setup.unseen},
             "requeued": [r["object"] for r in requeued],
+            "collapse": collapse,
         })
+
+    def _collapse_warning(self, model, stream) -> str:
+        """The collapse warning of the model on the clouds of its experiences ("" when fine)."""
+        from nicag.model.collapse import collapse_check
+
+        clouds = {}
+        for j, key in enumerate(stream.order):
+            name = self.state["experiences"][j]["object"]
+            clouds.setdefault(name, stream.experience_for_evaluation(j).points)
+        with torch.random.fork_rng(devices=[]):
+            warning = collapse_check(model, clouds).warning()
+        if warning:
+            self.say(f"warning: {warning}")
+        return warning
 
     def _write_metrics(self) -> None:
         from nicag.io import write_text_atomic

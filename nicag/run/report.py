@@ -253,6 +253,8 @@ def _sections(result: dict, state: dict, figures: dict, grasps: list) -> list[tu
                           f"rate is below {result['threshold']:.0%} go back for fresh data at most "
                           f"{result['max_requeues']} time(s). Training took {result['train_seconds']:.0f} s."),
                  ("text", f"Re-queued: {requeue_text}."),
+                 *[("text", f"Warning after experience {r['experience'] + 1}: {r['collapse']}")
+                   for r in state["records"] if r.get("collapse")],
                  ("table", "experiences")]),
         ("Grasps judged in simulation (shaped like the paper's Tables 4 and 5)",
          [("text", headline), ("table", "tables45"), ("table", "objects")]),
