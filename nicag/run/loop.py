@@ -381,7 +381,10 @@ class ClosedLoop:
                             + f". Check the hand {self.hand.spec.name!r} (its palm_normal, pre-grasp and closed "
                               "poses) against the objects' sizes, or give the preset more attempts")
                     if self.state["baseline"] is None:
-                        names = [o.name for o in setup.objects + setup.unseen]
+                        # the stream's objects (those kept) and the unseen ones: the floor each is compared with
+                        names = list(dict.fromkeys([q["object"] for q in self.state["queue"]]
+                                                   + [e["object"] for e in self.state["experiences"]]
+                                                   + [o.name for o in setup.unseen]))
                         self.state["baseline"] = self.judge(names, None, "random wrists")
                 while self.state["queue"] and (stop_after is None or done_now < stop_after):
                     self._one_experience(model, strategy, config)
