@@ -94,7 +94,7 @@ def test_spec_has_nine_free_joints_unlike_the_dlr_hand(tri, dlr):
     fingers = {tri.link_fingers[link] for link in spec.fingertip_links}
     assert None not in fingers and len(fingers) == 3 and len(set(tri.link_fingers.values()) - {None}) == 3
     deg = np.pi / 180
-    assert spec.lower == pytest.approx([-40 * deg, 0, 0] * 3) and spec.upper == pytest.approx([90 * deg, 100 * deg, 80 * deg] * 3)
+    assert spec.lower == pytest.approx([-40 * deg, 0, 0] * 3) and spec.upper == pytest.approx([40 * deg, 90 * deg, 80 * deg] * 3)
     assert ((spec.pregrasp >= spec.lower) & (spec.pregrasp <= spec.upper)).all()
     assert ((spec.closed >= spec.lower) & (spec.closed <= spec.upper)).all()
 
@@ -111,15 +111,20 @@ def test_the_palm_faces_the_fingers_and_closing_brings_them_together(tri):
     assert across(open_) > 0.13 and across(closed) < 0.5 * across(open_)
 
 
-def test_the_closed_hand_does_not_touch_itself_across_fingers(tri):
+@pytest.mark.parametrize("pose", ["closed", "upper"])
+def test_the_closed_hand_touches_neither_itself_nor_its_palm(tri, pose):
+    """Neither in the closed configuration nor with every joint at its upper limit does a
+    link touch another finger's or the palm (except the link jointed to it)."""
     import trimesh
 
+    theta = tri.spec.closed if pose == "closed" else tri.spec.upper
     manager = trimesh.collision.CollisionManager()
-    for name, mesh in tri.link_meshes(tri.spec.closed).items():
+    for name, mesh in tri.link_meshes(theta).items():
         manager.add_object(name, mesh)
     _, pairs = manager.in_collision_internal(return_names=True)
-    finger = lambda link: tri.link_fingers.get(link)  # noqa: E731
-    assert not [p for p in pairs if None not in map(finger, p) and finger(p[0]) != finger(p[1])]
+    jointed = {frozenset((j.parent, j.child)) for j in tri.urdf_info.joints}
+    assert not [p for p in pairs if frozenset(p) not in jointed and (tri.link_fingers.get(p[0]) != tri.link_fingers.get(p[1])
+                                                                     or None in map(tri.link_fingers.get, p))]
 
 
 def test_link_poses_match_pinocchio(tri):
@@ -166,15 +171,14 @@ def test_mujoco_compiles_it_and_steps_without_warnings_inside_the_limits(tri):
         scene.reset()
         scene.place([0.0, 0.0, 1.0], [1.0, 0, 0, 0], spec.pregrasp)
         data.ctrl[:] = goal[scene.actuated]
-        mujoco.mj_step(model, data, nstep=400)
+        mujoco.mj_step(model, data, nstep=1000)  # 2 s: the DIP servos are the slowest
         assert all(data.warning[k].number == 0 for k in range(len(data.warning))), "MuJoCo warned"
         qpos = data.qpos[scene.joint_qpos]
         assert np.isfinite(qpos).all()
         assert (qpos <= spec.upper + 5e-3).all() and (qpos >= spec.lower - 5e-3).all(), qpos
-        if goal[0] < spec.lower[0]:  # opening: every servo pushes its joint to the lower limit
-            assert np.abs(qpos - spec.lower).max() < 5e-3, qpos
-        else:  # closing all the way: the curled fingers meet each other before the upper limits
-            assert (qpos > spec.closed).all(), qpos
+        limit = spec.upper if goal[0] > spec.upper[0] else spec.lower
+        assert np.abs(qpos - limit).max() < 5e-3, qpos  # every servo pushed its joint to the limit
+        assert data.ncon == 0  # closing all the way, the fingers touch neither each other nor the palm
 
 
 def test_grasps_it_was_made_with_still_hold(tri):

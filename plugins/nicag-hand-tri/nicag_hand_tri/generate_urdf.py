@@ -39,10 +39,12 @@ MIDDLE_LENGTH, MIDDLE_RADIUS = 0.028, 0.009
 DISTAL_LENGTH, DISTAL_RADIUS = 0.024, 0.008  # to the end of the rounded tip
 KNUCKLE_RADIUS = 0.011
 
-# joint limits, the same on every finger; MCP may extend backwards to open the hand wide
+# joint limits, the same on every finger: the MCP extends backwards as far as it flexes, to
+# open the hand wide; at every upper limit the closed fingers interleave and their pads
+# stop 3 mm above the palm, so closing all the way touches nothing
 LIMITS = {
-    "mcp": (-40 * DEG, 90 * DEG),
-    "pip": (0 * DEG, 100 * DEG),
+    "mcp": (-40 * DEG, 40 * DEG),
+    "pip": (0 * DEG, 90 * DEG),
     "dip": (0 * DEG, 80 * DEG),
 }
 EFFORT = {"mcp": 2.0, "pip": 1.2, "dip": 0.6}  # N m

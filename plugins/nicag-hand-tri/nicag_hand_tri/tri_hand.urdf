@@ -92,7 +92,7 @@
     <child link="thumb_proximal"/>
     <origin xyz="0 -0.035 0.038" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-0.698131701" upper="1.57079633" effort="2" velocity="3"/>
+    <limit lower="-0.698131701" upper="0.698131701" effort="2" velocity="3"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <joint name="thumb_pip" type="revolute">
@@ -100,7 +100,7 @@
     <child link="thumb_middle"/>
     <origin xyz="0 0 0.045" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="0" upper="1.74532925" effort="1.2" velocity="3"/>
+    <limit lower="0" upper="1.57079633" effort="1.2" velocity="3"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <joint name="thumb_dip" type="revolute">
@@ -184,7 +184,7 @@
     <child link="index_proximal"/>
     <origin xyz="0.025 0.035 0.038" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.698131701" upper="1.57079633" effort="2" velocity="3"/>
+    <limit lower="-0.698131701" upper="0.698131701" effort="2" velocity="3"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <joint name="index_pip" type="revolute">
@@ -192,7 +192,7 @@
     <child link="index_middle"/>
     <origin xyz="0 0 0.045" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0" upper="1.74532925" effort="1.2" velocity="3"/>
+    <limit lower="0" upper="1.57079633" effort="1.2" velocity="3"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <joint name="index_dip" type="revolute">
@@ -276,7 +276,7 @@
     <child link="middle_proximal"/>
     <origin xyz="-0.025 0.035 0.038" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.698131701" upper="1.57079633" effort="2" velocity="3"/>
+    <limit lower="-0.698131701" upper="0.698131701" effort="2" velocity="3"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <joint name="middle_pip" type="revolute">
@@ -284,7 +284,7 @@
     <child link="middle_middle"/>
     <origin xyz="0 0 0.045" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0" upper="1.74532925" effort="1.2" velocity="3"/>
+    <limit lower="0" upper="1.57079633" effort="1.2" velocity="3"/>
     <dynamics damping="0.5" friction="0"/>
   </joint>
   <joint name="middle_dip" type="revolute">
