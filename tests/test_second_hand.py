@@ -57,7 +57,8 @@ def tri(site):
 def _nicag(*args, site):
     executable = Path(sys.executable).with_name("nicag")
     command = [str(executable)] if executable.exists() else [sys.executable, "-m", "nicag.cli.main"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
+    env = {**os.environ, "PYTHONPATH": path}
     return subprocess.run([*command, *args], capture_output=True, text=True, env=env)
 
 
@@ -94,7 +95,8 @@ def test_spec_has_nine_free_joints_unlike_the_dlr_hand(tri, dlr):
     fingers = {tri.link_fingers[link] for link in spec.fingertip_links}
     assert None not in fingers and len(fingers) == 3 and len(set(tri.link_fingers.values()) - {None}) == 3
     deg = np.pi / 180
-    assert spec.lower == pytest.approx([-40 * deg, 0, 0] * 3) and spec.upper == pytest.approx([40 * deg, 90 * deg, 80 * deg] * 3)
+    assert spec.lower == pytest.approx([-40 * deg, 0, 0] * 3)
+    assert spec.upper == pytest.approx([40 * deg, 90 * deg, 80 * deg] * 3)
     assert ((spec.pregrasp >= spec.lower) & (spec.pregrasp <= spec.upper)).all()
     assert ((spec.closed >= spec.lower) & (spec.closed <= spec.upper)).all()
 
@@ -114,7 +116,7 @@ def test_the_palm_faces_the_fingers_and_closing_brings_them_together(tri):
 @pytest.mark.parametrize("pose", ["closed", "upper"])
 def test_the_closed_hand_touches_neither_itself_nor_its_palm(tri, pose):
     """Neither in the closed configuration nor with every joint at its upper limit does a
-    link touch another finger's or the palm (except the link jointed to it)."""
+    link touch any link but those jointed to it."""
     import trimesh
 
     theta = tri.spec.closed if pose == "closed" else tri.spec.upper
@@ -123,8 +125,7 @@ def test_the_closed_hand_touches_neither_itself_nor_its_palm(tri, pose):
         manager.add_object(name, mesh)
     _, pairs = manager.in_collision_internal(return_names=True)
     jointed = {frozenset((j.parent, j.child)) for j in tri.urdf_info.joints}
-    assert not [p for p in pairs if frozenset(p) not in jointed and (tri.link_fingers.get(p[0]) != tri.link_fingers.get(p[1])
-                                                                     or None in map(tri.link_fingers.get, p))]
+    assert not [pair for pair in pairs if frozenset(pair) not in jointed]
 
 
 def test_link_poses_match_pinocchio(tri):
