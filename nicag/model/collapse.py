@@ -14,7 +14,7 @@ from nicag.errors import InputError
 
 # below both, the grasps of an object are "all alike": a wrist spread of a millimetre,
 # and joints that differ by 1% of their range
-MIN_POSITION_SPREAD = 0.001  # m
+MIN_POSITION_SPREAD = 0.005  # m: a working model spreads its wrists over centimetres; a collapsed one was seen at 1.2 mm
 MIN_JOINT_SPREAD = 0.01  # share of each free joint's range
 
 
