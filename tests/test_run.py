@@ -67,6 +67,8 @@ def test_the_run_folder_holds_checkpoints_metrics_report_and_pictures_that_agree
     assert summary["final"]["seen"] == records[-1]["seen"] and list(summary["final"]["unseen"]) == ["adversarial/c0_d0"]
     rates = [q["success_rate"] for q in records[-1]["seen"].values()]
     assert summary["tables45"][0]["success_rate"] == pytest.approx(np.mean(rates))
+    assert all("refined" in q for q in records[-1]["seen"].values())  # the tiny preset refines too
+    assert "model + refinement" in (out / "report.md").read_text()
     for q in records[-1]["seen"].values():
         assert q["n"] == 4 and 0 <= q["success_rate"] <= q["paper_success_rate"] + 1e-9 or q["success_rate"] <= 1
     # the data files are the ones the index names, with their checksums
@@ -143,10 +145,15 @@ def test_load_run_generates_and_judges_grasps_in_the_frame_of_a_users_mesh(finis
     quality = run.evaluate(moved, there)
     assert isinstance(quality, GraspQuality) and quality.n == 3
     assert quality.success_rate == run.evaluate(sphere, here).success_rate
+    refined = run.generate(moved, 3, seed=2, refine=5)
+    assert refined.t.shape == (3, 3) and not torch.allclose(refined.t, there.t)
+    assert np.linalg.norm(refined.t.numpy().mean(0) - [0.5, -0.3, 0.2]) < 0.3  # still around the moved mesh
     cloud = run.generate(np.asarray(moved.sample(500)), 2)
     assert cloud.t.shape == (2, 3) and np.linalg.norm(cloud.t.numpy().mean(0) - [0.5, -0.3, 0.2]) < 0.3
     with pytest.raises(nicag.errors.InputError, match="NaN"):
         run.generate(np.full((100, 3), np.nan), 2)
+    with pytest.raises(nicag.errors.InputError, match="mesh"):
+        run.generate(np.asarray(moved.sample(500)), 2, refine=True)
 
 
 # ---- bad input: one line naming the problem, exit 1, nothing written --------------------------------------
@@ -228,3 +235,30 @@ def test_resume_with_other_options_names_the_difference(tmp_path, capsys):
     _refused(["--objects", "household/sphere_00", "--unseen", "none", "--preset", "tiny", "--workers", "1",
               "--seed", "3", "--out", str(out), "--resume"], capsys, "seed: 0, now 3", "new --out folder")
     assert sorted(p.name for p in out.iterdir()) == ["job.json"]
+
+
+def test_refinement_moves_penetrating_grasps_out_and_repeats_with_its_seed(dlr):
+    """nicag.refine on real grasps pushed 1.5 cm into a sphere: after refinement the hand
+    is less deep in it, and the same seed gives the same grasps."""
+    from nicag.contact import ContactEvaluator
+    from nicag.evaluate import random_wrist_grasps
+    from nicag.grasp import Grasp
+    from nicag.objects import load_object
+    from nicag.refine import refine_grasps
+
+    obj = load_object("household/sphere_00")
+    grasps = random_wrist_grasps(dlr, obj, 4, seed=3)
+    inward = -grasps.t / grasps.t.norm(dim=-1, keepdim=True) * 0.015  # the wrists, 1.5 cm toward the centre
+    deep = Grasp(grasps.t + inward, grasps.q, grasps.theta)
+    refined = refine_grasps(dlr, obj, deep, steps=60, seed=1)
+    again = refine_grasps(dlr, obj, deep, steps=60, seed=1)
+    assert torch.equal(refined.t, again.t) and torch.equal(refined.theta, again.theta)
+    contact = ContactEvaluator(dlr, obj)
+    before, after = contact.penetration_depth(deep), contact.penetration_depth(refined)
+    assert after.mean() < 0.8 * before.mean(), (before, after)
+    lower, upper = torch.tensor(dlr.spec.lower), torch.tensor(dlr.spec.upper)
+    assert ((refined.theta >= lower - 1e-9) & (refined.theta <= upper + 1e-9)).all()
+    from nicag.errors import InputError
+
+    with pytest.raises(InputError, match="joint angles"):
+        refine_grasps(dlr, obj, Grasp(deep.t, deep.q, deep.theta[:, :5]), steps=5)

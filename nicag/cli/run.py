@@ -67,14 +67,18 @@ def run_command(args) -> int:
                  data=args.data, preset=args.preset, seed=args.seed, threshold=args.threshold,
                  max_requeues=args.max_requeues, workers=args.workers, resume=args.resume,
                  progress=not args.quiet, say=say)
-    seen, unseen_row = result["tables45"]
     m = result["metrics"]
     print(f"{args.out}: {len(result['experiences'])} experiences ({len(result['requeues'])} re-queued), "
           f"mAL {m['mean_average_loss']:.3g}, forgetting {m['average_forgetting']:.3g}")
-    for row in (seen, unseen_row):
-        if row["count"]:
-            print(f"  {row['objects']:<7} success {row['success_rate']:.0%} (paper reading "
-                  f"{row['paper_success_rate']:.0%}, random wrists {row['random_success_rate']:.0%}), "
-                  f"depth {row['penetration_depth_cm']:.2f} cm over {row['count']} objects")
+    for row in result["tables45"]:
+        if not row["count"]:
+            continue
+        print(f"  {row['objects']:<7} model grasps: success {row['success_rate']:.0%} (paper reading "
+              f"{row['paper_success_rate']:.0%}, random wrists {row['random_success_rate']:.0%}), "
+              f"depth {row['penetration_depth_cm']:.2f} cm over {row['count']} objects")
+        if row.get("refined_success_rate") is not None:
+            print(f"  {'':<7} refined:      success {row['refined_success_rate']:.0%} (paper reading "
+                  f"{row['refined_paper_success_rate']:.0%}, random wrists refined "
+                  f"{row['refined_random_success_rate']:.0%}), depth {row['refined_penetration_depth_cm']:.2f} cm")
     print(f"report: {args.out}/report.html and report.md")
     return 0

@@ -235,10 +235,16 @@ class GraspOptimizer(Synthesizer):
         blend = c.preshape[0] + (c.preshape[1] - c.preshape[0]) * uniform(batch, 1)
         theta = pregrasp + blend * (closed - pregrasp) + (2 * uniform(batch, len(free)) - 1) * c.joint_noise * span
         theta = torch.minimum(torch.maximum(theta, lower), upper)
-        picks = torch.argsort(uniform(batch, len(self._others)), dim=-1)[:, :self._contacts - 1]
-        others = torch.as_tensor(self._others)[picks]
-        contacts = torch.cat([torch.full((batch, 1), self._anchor, dtype=torch.long), others], dim=-1)
-        return t, matrix_to_rot6d(rotation), theta, contacts
+        return t, matrix_to_rot6d(rotation), theta, self.contact_picks(batch, generator)
+
+    def contact_picks(self, batch: int, generator):
+        """(batch, contacts) pad indices a pose pulls onto the object: the opposing finger's
+        last pad and `contacts - 1` pads of other fingers at random."""
+        import torch
+
+        draws = torch.rand((batch, len(self._others)), generator=generator, dtype=torch.float64)
+        others = torch.as_tensor(self._others)[torch.argsort(draws, dim=-1)[:, :self._contacts - 1]]
+        return torch.cat([torch.full((batch, 1), self._anchor, dtype=torch.long), others], dim=-1)
 
     def local_poses(self, found: list, batch: int, generator) -> tuple:
         """(t, r6, free, contacts) of `batch` poses near found ones: found is a list of

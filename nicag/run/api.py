@@ -6,7 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import torch
+
 from nicag.errors import InputError
+from nicag.grasp import Grasp
 
 
 class Run:
@@ -56,7 +60,7 @@ class Run:
             from nicag.model import load_checkpoint
 
             return load_checkpoint(self.folder / "model.pt", hand=self.hand)
-        from nicag.model import GraspCVAE, ModelConfig  # noqa: F401
+        from nicag.model import GraspCVAE
         from nicag.run.loop import CHECKPOINT_FORMAT, CHECKPOINTS
         from nicag.sealed import load_sealed
 
@@ -70,15 +74,28 @@ class Run:
         model.load_state_dict(load_sealed(files[-1], CHECKPOINT_FORMAT, "run checkpoint")["model"])
         return model
 
-    def generate(self, mesh_or_cloud, n: int = 20, seed: int = 0):
+    def generate(self, mesh_or_cloud, n: int = 20, seed: int = 0, refine: bool | int = False):
         """n grasps (nicag.Grasp) for a mesh (trimesh.Trimesh, GraspObject, mesh file or
         object name), in that mesh's own frame; or for a point cloud ((N, 3) points on an
-        object's surface, in metres), in the cloud's frame."""
-        import numpy as np
-        import torch
+        object's surface, in metres), in the cloud's frame. refine: also refine them on the
+        mesh (nicag.refine; True: the run's number of steps, an int: that many)."""
+        grasps = self._generate(mesh_or_cloud, n, seed)
+        if not refine:
+            return grasps
+        if isinstance(mesh_or_cloud, (np.ndarray, torch.Tensor)):
+            raise InputError("refinement needs the object's mesh, not only a point cloud")
+        from nicag.objects import as_object, grasp_frame_origin, load_object
+        from nicag.refine import REFINE_STEPS, refine_grasps
 
-        from nicag.grasp import Grasp
+        steps = (self.config["preset"].get("refine_steps") or REFINE_STEPS) if refine is True else int(refine)
+        if isinstance(mesh_or_cloud, (str, Path)):  # refined in the centred object's frame, then moved back
+            obj = load_object(str(mesh_or_cloud))
+            shift = torch.tensor(grasp_frame_origin(mesh_or_cloud, obj), dtype=grasps.t.dtype)
+            moved = refine_grasps(self.hand, obj, Grasp(grasps.t - shift, grasps.q, grasps.theta), steps=steps, seed=seed)
+            return Grasp(moved.t + shift, moved.q, moved.theta)
+        return refine_grasps(self.hand, as_object(mesh_or_cloud), grasps, steps=steps, seed=seed)
 
+    def _generate(self, mesh_or_cloud, n: int, seed: int):
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InputError(f"n must be a positive integer, got {n!r}")
         if isinstance(mesh_or_cloud, (np.ndarray, torch.Tensor)):
@@ -106,7 +123,6 @@ class Run:
         """The headline success test and the penetration metrics of `grasps` on `mesh`
         (grasps in the mesh's own frame): a nicag.evaluate.GraspQuality."""
         from nicag.evaluate import evaluate_grasps
-        from nicag.grasp import Grasp
         from nicag.objects import as_object, grasp_frame_origin, load_object
 
         if not isinstance(grasps, Grasp):
@@ -117,8 +133,6 @@ class Run:
         if isinstance(mesh, (str, Path)):
             obj = load_object(str(mesh))
             offset = grasp_frame_origin(mesh, obj)
-            import torch
-
             grasps = Grasp(grasps.t - torch.tensor(offset, dtype=grasps.t.dtype), grasps.q, grasps.theta)
         else:
             obj = as_object(mesh)

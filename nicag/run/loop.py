@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 import torch
 
 from nicag.errors import InputError
@@ -136,9 +135,10 @@ def _synthesize(task):
     return _run_task(task)
 
 
-def _judge(hand_spec, model_blob, obj, n: int, seed: int) -> dict:
+def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0) -> dict:
     """The headline test and penetration of n grasps on obj: the model's (model_blob) or,
-    with model_blob None, random wrists'."""
+    with model_blob None, random wrists'; with refine_steps, also of the same grasps
+    refined (nicag.refine), under "refined"."""
     import io
 
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps
@@ -156,7 +156,17 @@ def _judge(hand_spec, model_blob, obj, n: int, seed: int) -> dict:
             model = GraspCVAE(hand, ModelConfig.from_dict(config))
         model.load_state_dict(torch.load(io.BytesIO(state), weights_only=True))
         grasps = generate_grasps(model, obj, n=n, seed=seed)
-    return evaluate_grasps(hand, obj, grasps).to_dict()
+    out = evaluate_grasps(hand, obj, grasps).to_dict()
+    if refine_steps:
+        from nicag.refine import refine_grasps
+
+        out["refined"] = evaluate_grasps(hand, obj, refine_grasps(hand, obj, grasps, steps=refine_steps, seed=seed)).to_dict()
+    return out
+
+
+def verdict(quality: dict) -> float:
+    """The success rate an object is judged by: after refinement when there was one."""
+    return quality.get("refined", quality)["success_rate"]
 
 
 def _worker_init() -> None:
@@ -187,6 +197,7 @@ class ClosedLoop:
         self.hand = setup.hand
         self.state: dict = {}
         self.pool = None
+        self._pending: dict = {}  # experience key -> (task, future): synthesis started ahead
 
     # -- state ------------------------------------------------------------------------------
     def _fresh_state(self) -> dict:
@@ -223,12 +234,10 @@ class ClosedLoop:
         the items that have enough grasps (the others are recorded as skipped, with their
         reasons). limit: keep at most this many, making data only while it can be needed
         (the items are candidates, as a stream drawn from an object set)."""
-        from nicag.data.make import _Task
         from nicag.data.storage import experience_file_name, write_experience
         from nicag.io import write_text_atomic
 
         index = self._data_index()
-        objects = self.objects_by_name()
         p = self.setup.preset
         taken = {Path(e.get("file", "")).name for e in index.values()}
         limit = len(items) if limit is None else limit
@@ -236,11 +245,6 @@ class ClosedLoop:
         def usable(item) -> bool:
             record = index[experience_key(item["object"], item["round"])]
             return record["source"] == "dataset" or "file" in record
-
-        def task_of(item) -> _Task:
-            key = experience_key(item["object"], item["round"])
-            return _Task(0, key, self.hand.spec, objects[item["object"]], "optimize", p.optimize, p.grasps,
-                         p.min_grasps, self._round_seed(item["object"], item["round"]), p.points)
 
         def record(task, experience, figures) -> None:
             entry = {"source": "synthesized", "seed": task.seed, "grasps": len(experience),
@@ -271,8 +275,7 @@ class ClosedLoop:
                             bar = tqdm(total=min(limit, len(items)), desc="data", unit="experience",
                                        disable=not self.progress, dynamic_ncols=True)
                             self.say(f"data: synthesizing up to {p.grasps} grasps per experience")
-                        task = task_of(item)
-                        running[ahead] = (task, self.pool.submit(_synthesize, task))
+                        running[ahead] = self._pending.pop(key, None) or self._submit(self._task(item))
                     else:
                         running[ahead] = (None, None)
                     ahead += 1
@@ -307,6 +310,28 @@ class ClosedLoop:
                 bar.close()
         return kept
 
+    def _submit(self, task):
+        return task, self.pool.submit(_synthesize, task)
+
+    def prefetch(self, items: list[dict]) -> None:
+        """Start synthesizing the data of queue items now, in the workers, while the main
+        process trains; `ensure_data` collects them when their turn comes."""
+        index = self._data_index()
+        for item in items:
+            key = experience_key(item["object"], item["round"])
+            if key in index or key in self._pending or (self.setup.dataset is not None and item["round"] == 1):
+                continue
+            self._pending[key] = self._submit(self._task(item))
+
+    def _task(self, item: dict):
+        """The synthesis of one queue item's data (an object's round, seeded by both)."""
+        from nicag.data.make import _Task
+
+        p = self.setup.preset
+        return _Task(0, experience_key(item["object"], item["round"]), self.hand.spec,
+                     self.objects_by_name()[item["object"]], "optimize", p.optimize, p.grasps, p.min_grasps,
+                     self._round_seed(item["object"], item["round"]), p.points)
+
     def load_experience(self, key: str):
         from nicag.data.storage import read_experience
 
@@ -331,7 +356,8 @@ class ClosedLoop:
 
         objects = self.objects_by_name()
         p = self.setup.preset
-        futures = {n: self.pool.submit(_judge, self.hand.spec, model_blob, objects[n], p.judge_grasps, self.setup.seed)
+        futures = {n: self.pool.submit(_judge, self.hand.spec, model_blob, objects[n], p.judge_grasps, self.setup.seed,
+                                       p.refine_steps)
                    for n in names}
         out = {}
         with tqdm(total=len(names), desc=desc, unit="object", disable=not self.progress, dynamic_ncols=True) as bar:
@@ -342,7 +368,6 @@ class ClosedLoop:
 
     # -- the loop ------------------------------------------------------------------------------------
     def run(self, stop_after: int | None = None) -> dict:
-        import io
         import multiprocessing
 
         from nicag.cl.template import make_strategy
@@ -386,7 +411,11 @@ class ClosedLoop:
                                                    + [e["object"] for e in self.state["experiences"]]
                                                    + [o.name for o in setup.unseen]))
                         self.state["baseline"] = self.judge(names, None, "random wrists")
+                self.prefetch(self.state["queue"])  # re-queued rounds a killed run had started
                 while self.state["queue"] and (stop_after is None or done_now < stop_after):
+                    if not self.ensure_data(self.state["queue"][:1]):  # its fresh data fell short: skipped
+                        self.state["queue"].pop(0)
+                        continue
                     self._one_experience(model, strategy, config)
                     k = len(self.state["experiences"]) - 1
                     save_sealed(self.out / CHECKPOINTS / f"experience_{k:03d}.pt",
@@ -441,7 +470,7 @@ class ClosedLoop:
         requeued = []
         waiting = {q["object"] for q in state["queue"]}
         for name in seen:
-            rate = judged[name]["success_rate"]
+            rate = verdict(judged[name])
             count = state["requeues"].get(name, 0)
             if rate < setup.threshold and count < setup.max_requeues and name not in waiting:
                 round_ = max(e["round"] for e in state["experiences"] if e["object"] == name) + 1
@@ -451,9 +480,9 @@ class ClosedLoop:
             for r in requeued:
                 state["requeues"][r["object"]] = state["requeues"].get(r["object"], 0) + 1
                 self.say(f"re-queued {r['object']}: {r['reason']}")
-            kept = self.ensure_data(requeued)
-            state["queue"].extend(kept)
-            state["events"].extend({"after_experience": k, **r, "data": r in kept} for r in requeued)
+            state["queue"].extend(requeued)
+            state["events"].extend({"after_experience": k, **r} for r in requeued)
+            self.prefetch(requeued)
         state["records"].append({
             "experience": k, "key": key, "object": item["object"], "round": item["round"],
             "train_seconds": round(seconds, 3), "epochs": epochs,
@@ -521,7 +550,6 @@ def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, 
     the same inputs and options. stop_after: train at most this many experiences in this
     call, then return (the run stays unfinished; resume continues it).
     """
-    from nicag.data.storage import hand_record  # noqa: F401 - fails early when the data layer is broken
     from nicag.jobs import Job, claim_folder, input_record, read_job
     from nicag.run.inputs import objects_digest
 

@@ -19,7 +19,9 @@ class RunPreset:
     per object cloud; train: every experience's training loop; buffer: the strategy's
     memory in grasps; judge_grasps: grasps generated per object at every evaluation;
     threshold: an object whose success rate is below it goes back for fresh data, at most
-    max_requeues times; workers: processes for synthesis and evaluation (None: every core).
+    max_requeues times; workers: processes for synthesis and evaluation (None: every core);
+    refine_steps: the judged grasps are also refined this many steps (nicag.refine) and the
+    threshold applies to the refined ones (0: no refinement, the model's own grasps decide).
     """
 
     name: str
@@ -35,6 +37,7 @@ class RunPreset:
     threshold: float = 0.3
     max_requeues: int = 1
     workers: int | None = None
+    refine_steps: int = 150
     optimize: OptimizeConfig = field(default_factory=OptimizeConfig)
 
     def to_dict(self) -> dict:
@@ -49,14 +52,17 @@ RUN_PRESETS = {
     # the built-in default: minutes on a 2-core CPU (docs/run.md has the measured times).
     # Four household objects of 40 grasps, two adversarial objects never trained on, 20
     # grasps judged per object after every experience, and each object sent back once
-    # when fewer than 30% of its grasps pass the headline test
+    # when fewer than 30% of its refined grasps pass the headline test. Batches of 64 poses:
+    # an object the hand cannot grasp costs one batch before it is skipped. 24 training
+    # grasps make one or two steps an epoch: with 150 epochs of 32 the model never left the
+    # mean grasp (test loss about 580 throughout); up to 600 epochs of 16 take it to 30-90
     "quick": RunPreset("quick", objects=4, unseen=2, grasps=40, min_grasps=20, points=256,
-                       train=TrainConfig(epochs=150, batch_size=32, plateau_patience=30, early_stop_patience=60),
-                       buffer=48, optimize=OptimizeConfig(max_attempts=512, give_up_after=128)),
+                       train=TrainConfig(epochs=600, batch_size=16, plateau_patience=40, early_stop_patience=100),
+                       buffer=48, optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs
     "tiny": RunPreset("tiny", objects=2, unseen=1, grasps=8, min_grasps=4, points=128,
                       train=TrainConfig(epochs=3, batch_size=16, plateau_patience=2, early_stop_patience=3),
-                      buffer=8, judge_grasps=4, threshold=0.5,
+                      buffer=8, judge_grasps=4, threshold=0.5, refine_steps=20,
                       optimize=OptimizeConfig(batch_size=32, max_attempts=96, give_up_after=96)),
     # the paper's scale, for a GPU or a cluster: 278 objects, 3600 grasps each, 150 epochs
     # of batches of 512, a 1K buffer, 48 unseen objects

@@ -33,14 +33,19 @@ def _mean(values) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _refined(quality: dict | None) -> dict:
+    return (quality or {}).get("refined") or {}
+
+
 def _table_row(split: str, judged: dict, baseline: dict) -> dict:
+    """Means over the objects of one split: the model's grasps, the same refined, random wrists and the same refined."""
     names = list(judged)
-    return {"objects": split, "count": len(names),
-            "success_rate": _mean(judged[n]["success_rate"] for n in names),
-            "paper_success_rate": _mean(judged[n]["paper_success_rate"] for n in names),
-            "penetration_depth_cm": _mean(judged[n]["penetration_depth_cm"] for n in names),
-            "penetration_volume_cm3": _mean(judged[n]["penetration_volume_cm3"] for n in names),
-            "random_success_rate": _mean(baseline[n]["success_rate"] for n in names if n in baseline)}
+    row = {"objects": split, "count": len(names)}
+    for prefix, pick in (("", lambda q: q), ("refined_", _refined)):
+        for key in ("success_rate", "paper_success_rate", "penetration_depth_cm", "penetration_volume_cm3"):
+            row[prefix + key] = _mean(pick(judged[n]).get(key) for n in names)
+        row[prefix + "random_success_rate"] = _mean(pick(baseline.get(n)).get("success_rate") for n in names)
+    return row
 
 
 def summary(state: dict, setup) -> dict:
@@ -122,6 +127,11 @@ def plot_curve(values, ylabel: str, title: str, path: Path, events=()) -> Path:
     return _save(fig, path)
 
 
+def _value(quality: dict, key: str) -> float:
+    """What the loop judges by: the refined grasps' figure when there are refined grasps."""
+    return _refined(quality).get(key, quality[key])
+
+
 def plot_per_object(state: dict, key: str, ylabel: str, title: str, path: Path, percent: bool = False) -> Path:
     """One line per object (seen solid from when it is first learned, unseen dashed), the
     re-queue events marked where they were decided."""
@@ -134,7 +144,7 @@ def plot_per_object(state: dict, key: str, ylabel: str, title: str, path: Path, 
     for name in names + unseen:
         split = "unseen" if name in unseen else "seen"
         xs = [r["experience"] + 1 for r in records if name in r[split]]
-        ys = [r[split][name][key] * scale for r in records if name in r[split]]
+        ys = [_value(r[split][name], key) * scale for r in records if name in r[split]]
         ax.plot(xs, ys, marker="o", linestyle="--" if split == "unseen" else "-",
                 label=_short(name) + (" (unseen)" if split == "unseen" else ""))
     if percent:
@@ -165,7 +175,7 @@ def _grasp_pictures(out: Path, state: dict, setup, say) -> list[tuple[str, Path]
     if not records:
         return []
     final = records[-1]
-    seen = sorted(final["seen"], key=lambda n: -final["seen"][n]["success_rate"])
+    seen = sorted(final["seen"], key=lambda n: -_value(final["seen"][n], "success_rate"))
     chosen = list(dict.fromkeys(seen[:1] + seen[-1:] + list(final["unseen"])[:1]))
     objects = {o.name: o for o in setup.objects + setup.unseen}
     model = load_checkpoint(out / "model.pt", hand=setup.hand)
@@ -175,13 +185,18 @@ def _grasp_pictures(out: Path, state: dict, setup, say) -> list[tuple[str, Path]
 
         for name in chosen:
             grasps = generate_grasps(model, objects[name], n=setup.preset.judge_grasps, seed=setup.seed)
-            shown = min(8, len(grasps.t))
+            if setup.preset.refine_steps:
+                from nicag.refine import refine_grasps
+
+                grasps = refine_grasps(setup.hand, objects[name], grasps, steps=setup.preset.refine_steps,
+                                       seed=setup.seed)
             split = "unseen" if name in final["unseen"] else "seen"
             file = out / PICTURES / f"grasps_{_short(name).replace('/', '_')}.png"
-            render_grasps(setup.hand, objects[name], grasps[:shown] if hasattr(grasps, "__getitem__") else grasps,
-                          file, cols=4, simulate=True)
-            rate = final[split][name]["success_rate"]
-            pictures.append((f"{name} ({split}, success rate {rate:.0%} of {setup.preset.judge_grasps})", file))
+            render_grasps(setup.hand, objects[name], grasps[:min(8, len(grasps))], file, cols=4, simulate=True)
+            rate = _value(final[split][name], "success_rate")
+            what = "refined grasps" if setup.preset.refine_steps else "grasps"
+            pictures.append((f"{name} ({split}): the first 8 of {setup.preset.judge_grasps} {what}, success rate "
+                             f"{rate:.0%}, each after the headline test", file))
     except (NicagError, ImportError, RuntimeError) as exc:
         say(f"report: no grasp pictures ({exc})")
     return pictures
@@ -197,23 +212,30 @@ def _fmt(value, digits: int = 3, percent: bool = False) -> str:
 def _tables(result: dict, state: dict) -> dict[str, tuple[list[str], list[list[str]]]]:
     """Every table of the report as (header, rows) of text."""
     tables = {}
-    tables["tables45"] = (
-        ["objects", "count", "success rate (headline)", "success rate (paper reading)", "depth (cm)",
-         "volume (cm^3)", "random wrists (headline)"],
-        [[r["objects"], str(r["count"]), _fmt(r["success_rate"], percent=True),
-          _fmt(r["paper_success_rate"], percent=True), _fmt(r["penetration_depth_cm"]),
-          _fmt(r["penetration_volume_cm3"]), _fmt(r["random_success_rate"], percent=True)]
-         for r in result["tables45"]])
+    header = ["objects", "grasps", "count", "success rate (headline)", "success rate (paper reading)", "depth (cm)",
+              "volume (cm^3)", "random wrists (headline)"]
+    rows = []
+    for r in result["tables45"]:
+        for label, prefix in (("model", ""), ("model + refinement", "refined_")):
+            if r.get(prefix + "success_rate") is None:
+                continue
+            rows.append([r["objects"], label, str(r["count"]), _fmt(r[prefix + "success_rate"], percent=True),
+                         _fmt(r[prefix + "paper_success_rate"], percent=True), _fmt(r[prefix + "penetration_depth_cm"]),
+                         _fmt(r[prefix + "penetration_volume_cm3"]), _fmt(r[prefix + "random_success_rate"], percent=True)])
+    tables["tables45"] = (header, rows)
     rows = []
     for split in ("seen", "unseen"):
         for name, q in result["final"][split].items():
             top = sorted(q["reasons"].items(), key=lambda kv: -kv[1])[:2]
             base = result["random_wrists"].get(name, {})
+            refined = _refined(q)
             rows.append([name, split, _fmt(q["success_rate"], percent=True), _fmt(q["paper_success_rate"], percent=True),
-                         _fmt(q["penetration_depth_cm"]), _fmt(base.get("success_rate"), percent=True),
+                         _fmt(q["penetration_depth_cm"]), _fmt(refined.get("success_rate"), percent=True),
+                         _fmt(refined.get("penetration_depth_cm")), _fmt(base.get("success_rate"), percent=True),
+                         _fmt(_refined(base).get("success_rate"), percent=True),
                          ", ".join(f"{k} {v}" for k, v in top) or "-"])
-    tables["objects"] = (["object", "split", "success rate", "paper reading", "depth (cm)", "random wrists",
-                          "main failures"], rows)
+    tables["objects"] = (["object", "split", "success rate", "paper reading", "depth (cm)", "refined: success rate",
+                          "refined: depth (cm)", "random wrists", "random wrists refined", "main failures (model)"], rows)
     tables["experiences"] = (
         ["#", "experience", "why", "epochs", "train (s)", "re-queued after it"],
         [[str(e["index"] + 1), e["key"], e["reason"], str(r["epochs"]), f"{r['train_seconds']:.1f}",
@@ -242,10 +264,15 @@ def _sections(result: dict, state: dict, figures: dict, grasps: list) -> list[tu
     headline = ("The headline success test: the grasp is closed on the object and must hold it against gravity "
                 "in six directions after a shake, touching it with at least two fingers, with the initial overlap "
                 "bounded. The paper's lenient reading (gravity along -z only, any contact) is given beside it, "
-                "and random wrist poses facing the object are the floor.")
+                "and random wrist poses facing the object are the floor. 'model' rows are the model's own grasps, "
+                "as the paper judges them; 'model + refinement' rows are the same grasps after a short annealing "
+                "of the grasp energy (nicag.refine, DVGG's refinement step), compared with random wrists refined "
+                "the same way; the re-queue threshold applies to the refined grasps when there are any.")
     events = result["requeues"]
+    short = {(s["object"], s["round"]) for s in result["skipped"]}
     requeue_text = ("; ".join(f"{e['object']} after experience {e['after_experience'] + 1}: {e['reason']}"
-                              + ("" if e.get("data", True) else " (no fresh data: skipped)") for e in events)
+                              + (" (too few fresh grasps: skipped)" if (e["object"], e["round"]) in short else "")
+                              for e in events)
                     or "no object was re-queued")
     return [
         ("Run", [("text", f"Hand {result['hand']}, strategy {result['strategy']}, preset {result['preset']}, "
@@ -292,16 +319,18 @@ def write_report(out: Path, state: dict, result: dict, setup, say: Callable[[str
     folder = out / PICTURES
     folder.mkdir(parents=True, exist_ok=True)
     m = result["metrics"]
+    refined = ", grasps refined" if setup.preset.refine_steps else ""
     figures = {
         "loss_matrix.png": plot_loss_matrix(result, folder / "loss_matrix.png"),
         "average_loss.png": plot_curve(m.get("average_losses", []), "average test loss L_i", "average loss",
                                        folder / "average_loss.png", result["requeues"]),
         "forgetting.png": plot_curve(m.get("forgetting_curve", []), "forgetting", "forgetting",
                                      folder / "forgetting.png", result["requeues"]),
-        "success_rate.png": plot_per_object(state, "success_rate", "success rate (%)", "success rate (headline test)",
-                                            folder / "success_rate.png", percent=True),
-        "penetration.png": plot_per_object(state, "penetration_depth_cm", "depth (cm)", "penetration depth",
-                                           folder / "penetration.png"),
+        "success_rate.png": plot_per_object(state, "success_rate", "success rate (%)",
+                                            f"success rate (headline test{refined})", folder / "success_rate.png",
+                                            percent=True),
+        "penetration.png": plot_per_object(state, "penetration_depth_cm", "depth (cm)",
+                                           f"penetration depth{refined}", folder / "penetration.png"),
     }
     grasps = _grasp_pictures(out, state, setup, say)
     tables = _tables(result, state)

@@ -1,0 +1,66 @@
+"""Refinement of generated grasps: a short annealing of the grasp energy from each grasp.
+
+DVGG, whose generator the paper uses, follows it with an iterative grasp refinement that
+the paper leaves out "for clarity". A CVAE trained on few grasps places the hand about
+right but often a centimetre or more inside the object, and the headline success test
+refuses a grasp that starts inside it. `refine_grasps` moves each grasp a little: `steps`
+annealing steps of the `optimize` synthesizer's grasp energy (pads onto the surface, the
+hand out of the object, fingers apart, joints within limits) from the grasp itself, at
+`step` of the synthesizer's step sizes and its final temperature. Its verdicts are
+reported beside the model's own grasps, never instead of them, and beside the same
+refinement of random wrist poses: the floor that shows what the model adds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from nicag.errors import InputError
+from nicag.grasp import Grasp
+
+REFINE_STEPS = 150
+REFINE_STEP = 0.5  # of the synthesizer's step sizes
+
+
+def refine_grasps(hand, obj, grasps: Grasp, steps: int = REFINE_STEPS, seed: int = 0, step: float = REFINE_STEP,
+                  config=None) -> Grasp:
+    """`grasps` (n,) of `hand` on `obj`, in obj's frame, after `steps` annealing steps of
+    the grasp energy; joints clamped to their limits, couplings applied. config: the
+    OptimizeConfig whose energy weights, step sizes and final temperature are used
+    (default the synthesizer's). Seeded: the same seed gives the same grasps."""
+    from nicag.data.optimize import GraspOptimizer, OptimizeConfig
+    from nicag.objects import as_object
+    from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
+
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise InputError(f"refinement steps must be a positive integer, got {steps!r}")
+    if not isinstance(step, (int, float)) or isinstance(step, bool) or not 0 < step <= 1:
+        raise InputError(f"the refinement step must be a share in (0, 1] of the synthesizer's, got {step!r}")
+    if not isinstance(grasps, Grasp) or len(grasps.batch_shape) != 1:
+        raise InputError("refine_grasps takes a nicag.Grasp of shape (n,)")
+    spec = hand.spec
+    if grasps.dof != spec.dof:
+        raise InputError(f"grasps have {grasps.dof} joint angles; hand {spec.name!r} has {spec.dof}")
+    if len(grasps) == 0:
+        return grasps
+    obj = as_object(obj)
+    optimizer = GraspOptimizer(hand, (config or OptimizeConfig()).replace(local_steps=steps, local_step=float(step)))
+    n = len(grasps)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the annealing's arithmetic as in synthesis: a seed repeats exactly
+    try:
+        generator = torch.Generator().manual_seed(int(seed))
+        energy = optimizer.energy(obj, seed=seed)
+        free_index = [spec.index(name) for name in spec.free_joints]
+        t = grasps.t.detach().double()
+        r6 = matrix_to_rot6d(quat_to_matrix(grasps.q.detach().double()))
+        free = grasps.theta.detach().double()[:, free_index]
+        contacts = optimizer.contact_picks(n, generator)
+        result = optimizer.optimize(energy, obj, n, generator, start=(t, r6, free, contacts))
+    finally:
+        torch.set_num_threads(threads)
+    theta = grasps.theta.detach().double().numpy().copy()
+    theta[:, free_index] = result["free"].numpy()
+    theta = spec.couple(np.clip(theta, spec.lower, spec.upper))
+    return Grasp(result["t"], matrix_to_quat(rot6d_to_matrix(result["r6"])), torch.tensor(theta))
