@@ -262,3 +262,25 @@ def test_refinement_moves_penetrating_grasps_out_and_repeats_with_its_seed(dlr):
 
     with pytest.raises(InputError, match="joint angles"):
         refine_grasps(dlr, obj, Grasp(deep.t, deep.q, deep.theta[:, :5]), steps=5)
+
+
+def test_a_run_whose_first_objects_give_no_grasp_stops_with_the_reasons(tmp_path):
+    import dataclasses
+
+    from nicag.data.optimize import OptimizeConfig
+    from nicag.errors import InputError
+    from nicag.objects import GraspObject
+    from nicag.run.loop import run
+    from nicag.run.presets import RUN_PRESETS
+
+    # boxes far wider than the hand: no candidate closes two fingers on them
+    wide = [GraspObject(f"wide_{k}", trimesh.creation.box(extents=(0.4 + 0.01 * k, 0.4, 0.4))) for k in range(4)]
+    # a coarse distance field: the boxes' fields are otherwise the slow part
+    synthesis = OptimizeConfig(batch_size=8, steps=10, max_attempts=8, give_up_after=8, field_pitch=0.02,
+                               field_samples=2000)
+    preset = dataclasses.replace(RUN_PRESETS["tiny"], optimize=synthesis)
+    with pytest.raises(InputError) as error:
+        run(tmp_path / "run", objects=wide, unseen="none", preset=preset, workers=1, progress=False)
+    message = str(error.value)
+    assert "the first 3 objects gave no grasp at all" in message and "wide_2" in message and "wide_3" not in message
+    assert "rejected:" in message and "approach direction" in message

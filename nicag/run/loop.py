@@ -303,12 +303,29 @@ class ClosedLoop:
                                for s in self.state["skipped"]):
                         self.state["skipped"].append({**item, "reason": reason})
                     self.say(f"data: {key} skipped: {reason}")
+                    self._give_up_if_nothing(index)
                 if bar is not None:
                     bar.set_postfix_str(f"{len(kept)} kept, {key}")
         finally:
             if bar is not None:
                 bar.close()
         return kept
+
+    def _give_up_if_nothing(self, index: dict) -> None:
+        """Stop, as `nicag data make` does, when the first objects of a run all give no grasp:
+        the hand cannot grasp them, and trying the rest would only take longer to say so."""
+        from nicag.data.make import GIVE_UP_AFTER_EMPTY
+
+        state = self.state
+        if state["experiences"] or len(state["skipped"]) < GIVE_UP_AFTER_EMPTY:
+            return
+        first = state["skipped"][:GIVE_UP_AFTER_EMPTY]
+        if any(index.get(experience_key(s["object"], s["round"]), {}).get("grasps") for s in first):
+            return
+        raise InputError(f"the first {GIVE_UP_AFTER_EMPTY} objects gave no grasp at all: "
+                         + "; ".join(f"{s['object']}: {s['reason']}" for s in first)
+                         + f". Check the hand {self.hand.spec.name!r} (its approach direction, pre-grasp and closed "
+                           "poses, joint limits) against the objects' sizes")
 
     def _submit(self, task):
         return task, self.pool.submit(_synthesize, task)

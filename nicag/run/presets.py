@@ -54,10 +54,12 @@ RUN_PRESETS = {
     # grasps judged per object after every experience, and each object sent back once
     # when fewer than 30% of its refined grasps pass the headline test. Batches of 64 poses:
     # an object the hand cannot grasp costs one batch before it is skipped. 24 training
-    # grasps make one or two steps an epoch: with 150 epochs of 32 the model never left the
-    # mean grasp (test loss about 580 throughout); up to 600 epochs of 16 take it to 30-90
+    # grasps make one or two steps an epoch, and the model sits at the mean grasp for a few
+    # hundred epochs before it learns: with 150 epochs of 32, or patience 40 / 100, it never
+    # left it (test loss about 600 throughout, the learning rate cut while it waited); with
+    # batches of 16 and patience 50 / 150 the test losses fell to 30-90
     "quick": RunPreset("quick", objects=4, unseen=2, grasps=40, min_grasps=20, points=256,
-                       train=TrainConfig(epochs=600, batch_size=16, plateau_patience=40, early_stop_patience=100),
+                       train=TrainConfig(epochs=500, batch_size=16, plateau_patience=150, early_stop_patience=200),
                        buffer=48, optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs
     "tiny": RunPreset("tiny", objects=2, unseen=1, grasps=8, min_grasps=4, points=128,
