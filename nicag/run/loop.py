@@ -303,7 +303,8 @@ class ClosedLoop:
                                for s in self.state["skipped"]):
                         self.state["skipped"].append({**item, "reason": reason})
                     self.say(f"data: {key} skipped: {reason}")
-                    self._give_up_if_nothing(index)
+                    if not kept:
+                        self._give_up_if_nothing(index)
                 if bar is not None:
                     bar.set_postfix_str(f"{len(kept)} kept, {key}")
         finally:

@@ -50,7 +50,7 @@ class RunPreset:
 
 RUN_PRESETS = {
     # the built-in default: minutes on a 2-core CPU (docs/run.md has the measured times).
-    # Four household objects of 40 grasps, two adversarial objects never trained on, 20
+    # Three household objects of 40 grasps (four took 17.5 minutes), two adversarial objects never trained on, 20
     # grasps judged per object after every experience, and each object sent back once
     # when fewer than 30% of its refined grasps pass the headline test. Batches of 64 poses:
     # an object the hand cannot grasp costs one batch before it is skipped. 24 training
@@ -58,7 +58,7 @@ RUN_PRESETS = {
     # hundred epochs before it learns: with 150 epochs of 32, or patience 40 / 100, it never
     # left it (test loss about 600 throughout, the learning rate cut while it waited); with
     # batches of 16 and patience 50 / 150 the test losses fell to 30-90
-    "quick": RunPreset("quick", objects=4, unseen=2, grasps=40, min_grasps=20, points=256,
+    "quick": RunPreset("quick", objects=3, unseen=2, grasps=40, min_grasps=20, points=256,
                        train=TrainConfig(epochs=500, batch_size=16, plateau_patience=150, early_stop_patience=200),
                        buffer=48, optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs
