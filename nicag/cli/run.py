@@ -44,7 +44,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="runs/default", metavar="DIR", help="the run folder (default runs/default)")
     p.add_argument("--seed", type=int, default=0, help="seed of synthesis, training and judging (default 0)")
     p.add_argument("--threshold", type=_threshold, metavar="RATE",
-                   help="objects whose success rate is below it are re-queued (default: the preset's, 0.3)")
+                   help="objects whose success rate is below it are re-queued (default: the preset's, quick 0.5, tiny 0.5, "
+                        "paper 0.3)")
     p.add_argument("--max-requeues", type=int, metavar="N", help="re-queues per object at most (default: the preset's, 1)")
     p.add_argument("--workers", type=count, metavar="N", help="processes for synthesis and judging (default: every core)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")

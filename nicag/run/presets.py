@@ -52,7 +52,7 @@ RUN_PRESETS = {
     # the built-in default: minutes on a 2-core CPU (docs/run.md has the measured times).
     # Three household objects of 40 grasps (four took 17.5 minutes), two adversarial objects never trained on, 20
     # grasps judged per object after every experience, and each object sent back once
-    # when fewer than 30% of its refined grasps pass the headline test. Batches of 64 poses:
+    # when fewer than half of its refined grasps pass the headline test. Batches of 64 poses:
     # an object the hand cannot grasp costs one batch before it is skipped. 24 training
     # grasps make one or two steps an epoch, and the model sits at the mean grasp for a few
     # hundred epochs before it learns: with 150 epochs of 32, or patience 40 / 100, it never
@@ -60,7 +60,8 @@ RUN_PRESETS = {
     # batches of 16 and patience 50 / 150 the test losses fell to 30-90
     "quick": RunPreset("quick", objects=3, unseen=2, grasps=40, min_grasps=20, points=256,
                        train=TrainConfig(epochs=500, batch_size=16, plateau_patience=150, early_stop_patience=200),
-                       buffer=48, optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
+                       buffer=48, threshold=0.5,
+                       optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs
     "tiny": RunPreset("tiny", objects=2, unseen=1, grasps=8, min_grasps=4, points=128,
                       train=TrainConfig(epochs=3, batch_size=16, plateau_patience=2, early_stop_patience=3),
