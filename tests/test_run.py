@@ -284,3 +284,23 @@ def test_a_run_whose_first_objects_give_no_grasp_stops_with_the_reasons(tmp_path
     message = str(error.value)
     assert "the first 3 objects gave no grasp at all" in message and "wide_2" in message and "wide_3" not in message
     assert "rejected:" in message and "approach direction" in message
+
+
+@pytest.mark.slow
+def test_a_run_learns_from_a_dataset_given_with_data(tmp_path, dlr, capsys):
+    """--data: the stream's first data come from the dataset (in its order), not from synthesis."""
+    from test_data_helpers import fake_experience
+    from test_data_storage import make_dataset_dir
+
+    experiences = [fake_experience(dlr, name="test/cube", m=20, seed=1), fake_experience(dlr, name="test/cube2", m=20, seed=2)]
+    data = make_dataset_dir(tmp_path / "data", dlr, experiences)
+    out = tmp_path / "run"
+    assert main(["run", "--data", str(data), "--unseen", "none", "--preset", "tiny", "--max-requeues", "0",
+                 "--workers", "1", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["experiences"] == ["test/cube2", "test/cube"]  # the dataset's recorded order
+    assert len(summary["R"]) == 2 and summary["R"][1][0] is not None and summary["requeues"] == []
+    index = json.loads((out / "data" / "index.json").read_text())
+    assert {k: v["source"] for k, v in index.items()} == {"test/cube": "dataset", "test/cube2": "dataset"}
+    assert not list((out / "data").glob("*.npz"))  # nothing synthesized, nothing copied
+    assert "2 experiences (0 re-queued)" in capsys.readouterr().out
