@@ -146,7 +146,7 @@ def test_load_run_generates_and_judges_grasps_in_the_frame_of_a_users_mesh(finis
     assert isinstance(quality, GraspQuality) and quality.n == 3
     assert quality.success_rate == run.evaluate(sphere, here).success_rate
     refined = run.generate(moved, 3, seed=2, refine=5)
-    assert refined.t.shape == (3, 3) and not torch.allclose(refined.t, there.t)
+    assert refined.t.shape == (3, 3) and not torch.allclose(refined.t, there.t.double())
     assert np.linalg.norm(refined.t.numpy().mean(0) - [0.5, -0.3, 0.2]) < 0.3  # still around the moved mesh
     cloud = run.generate(np.asarray(moved.sample(500)), 2)
     assert cloud.t.shape == (2, 3) and np.linalg.norm(cloud.t.numpy().mean(0) - [0.5, -0.3, 0.2]) < 0.3
