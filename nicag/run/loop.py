@@ -17,6 +17,7 @@ object, training runs on one thread from the restored state.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import time
@@ -414,7 +415,7 @@ class ClosedLoop:
             done_now = 0
             context = multiprocessing.get_context("spawn")
             pool_context = worker_pool(setup.workers, context, _worker_init) if setup.workers > 1 else None
-            with (pool_context or _null()) as pool:
+            with (pool_context or contextlib.nullcontext()) as pool:
                 self.pool = pool or _InProcess()
                 if not self.state["done"]:
                     self.state["queue"] = self.ensure_data(self.state["queue"], limit=setup.limit)
@@ -548,14 +549,6 @@ def _uses_memory(strategy: str) -> bool:
     from nicag.cl.template import strategy_class
 
     return bool(strategy_class(strategy).uses_memory)
-
-
-class _null:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
