@@ -46,3 +46,7 @@ class CheckpointError(NicagError):
 class JobError(NicagError):
     """A folder holds the output of another job (other inputs, options or command), or of
     no nicag job at all."""
+
+
+class WorkerLostError(NicagError):
+    """A task's worker process died (killed, out of memory) more often than it is retried."""

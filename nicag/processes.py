@@ -71,15 +71,20 @@ def _start_worker(parent: int, initializer, initargs) -> None:
         initializer(*initargs)
 
 
+def new_pool(workers: int, context, initializer=None, initargs=()):
+    """A ProcessPoolExecutor whose workers end with this process (die_with_parent)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker,
+                               initargs=(os.getpid(), initializer, tuple(initargs)))
+
+
 @contextmanager
 def worker_pool(workers: int, context, initializer=None, initargs=()):
     """A ProcessPoolExecutor whose workers end with this process, and which an exception
     (Ctrl-C, SIGTERM as nicag.cli.main raises it) stops at once instead of waiting for
     the running tasks."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker,
-                               initargs=(os.getpid(), initializer, tuple(initargs)))
+    pool = new_pool(workers, context, initializer, initargs)
     try:
         yield pool
     except BaseException:

@@ -90,12 +90,14 @@ def _check_list(values, what: str, minimum: int) -> tuple:
 
 def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=None, seeds=None, orders=None,
               epochs: int | None = None, batch_size: int | None = None, params: dict | None = None, simulate: bool = False, workers: int | None = None,
-              progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
+              execution=None, progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
     """Run (or finish) a bench into `out_dir`; returns {"cells": [results], "files": [paths]}.
 
     params: {method: {parameter: value}} overrides of the strategies' defaults (part of the
-    job: a folder holds one setting). workers: cells run in that many processes at once
-    (None: every core); every cell computes the same numbers wherever it runs.
+    job: a folder holds one setting). workers: cells run in that many processes (or Ray
+    tasks) at once (None: every core, or every CPU of the Ray cluster); execution: where
+    (nicag.execution: "local" by default, or "ray"). Every cell computes the same numbers
+    wherever it runs.
     """
     from nicag import plugins
     from nicag.data.storage import open_dataset
@@ -123,11 +125,14 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise InputError(f"{name} must be a positive integer, got {value!r}")
             config = dataclasses.replace(config, **{name: value})
-    if workers is None:
+    from nicag.execution import available_config
+
+    execution = available_config(execution)
+    if workers is None and execution.backend == "local":
         import os
 
         workers = max(1, os.cpu_count() or 1)
-    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    elif workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InputError(f"workers must be a positive integer, got {workers!r}")
     dataset = open_dataset(data_dir)
     if len(dataset) < 2:
@@ -142,7 +147,7 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     cells = bench_cells(methods, buffers, seeds, orders)
     with claim.writing():
         results = _run_cells(dataset, Path(data_dir), out, cells, config, (base.model, base.points), params, workers,
-                             progress, say)
+                             execution, progress, say)
         if simulate:
             from nicag.cl.simulate import simulate_cells
 
@@ -157,7 +162,8 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     return {"cells": results, "files": [str(f) for f in files]}
 
 
-def _run_cells(dataset, data_dir: Path, out: Path, cells, config, model_preset, params, workers, progress, say):
+def _run_cells(dataset, data_dir: Path, out: Path, cells, config, model_preset, params, workers, execution, progress,
+               say):
     from tqdm.auto import tqdm
 
     n = len(dataset)
@@ -166,13 +172,13 @@ def _run_cells(dataset, data_dir: Path, out: Path, cells, config, model_preset, 
         say(f"{out}: {len(cells) - len(todo)} of {len(cells)} cells finished before, skipped")
     bar = tqdm(total=len(todo) * n, desc="bench", unit="experience", disable=not progress, dynamic_ncols=True)
     try:
-        if workers <= 1 or len(todo) <= 1:
+        if execution.backend == "local" and (workers <= 1 or len(todo) <= 1):
             for cell in todo:
                 bar.set_postfix_str(cell.key)
                 run_cell(dataset, cell, out / "cells" / cell.key, config, model_preset, params.get(cell.method),
                          progress=lambda i, total: bar.update(1), say=say)
         else:
-            _run_parallel(data_dir, out, todo, config, model_preset, params, workers, bar, n, say)
+            _run_parallel(data_dir, out, todo, config, model_preset, params, workers, execution, bar)
     finally:
         bar.close()
     return [json.loads((out / "cells" / c.key / "result.json").read_text()) for c in cells]
@@ -186,29 +192,18 @@ def _cell_task(data_dir: str, out: str, cell: Cell, config, model_preset, params
     return cell.key
 
 
-def _run_parallel(data_dir, out, todo, config, model_preset, params, workers, bar, n, say):
-    """Cells in `workers` processes; the bar moves with every experience any of them ends."""
-    import multiprocessing
-    import queue as queues
+def _run_parallel(data_dir, out, todo, config, model_preset, params, workers, execution, bar):
+    """One task per cell on the backend; the bar moves with every experience any cell ends."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    from nicag.processes import watched_manager, worker_pool
+    from nicag.execution import make_backend
 
-    context = multiprocessing.get_context("spawn")
-    manager = watched_manager(context)
-    try:
-        progress = manager.Queue()
-        with worker_pool(min(workers, len(todo)), context) as pool:
-            pending = {pool.submit(_cell_task, str(data_dir), str(out), c, config, model_preset, params.get(c.method),
-                                   progress) for c in todo}
-            while pending:
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                while True:
-                    try:
-                        bar.update(progress.get_nowait())
-                    except queues.Empty:
-                        break
-                for future in done:
-                    bar.set_postfix_str(f"{future.result()} done")
-    finally:
-        manager.shutdown()
+    workers = None if workers is None else min(workers, len(todo))
+    with make_backend(execution, workers) as backend, backend.channel(bar.update) as progress:
+        pending = {backend.submit(_cell_task, str(data_dir), str(out), c, config, model_preset, params.get(c.method),
+                                  progress.sender) for c in todo}
+        while pending:
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            progress.pump()
+            for future in done:
+                bar.set_postfix_str(f"{future.result()} done")

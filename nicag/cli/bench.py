@@ -39,7 +39,7 @@ def _setting(text: str) -> tuple[str, str, object]:
 
 def add_parser(sub) -> None:
     from nicag.cl.bench import BENCH_PRESETS, METHODS
-    from nicag.cli.options import count
+    from nicag.cli.options import add_execution_options, count
 
     p = sub.add_parser("bench", help="compare continual-learning strategies on a dataset (resumable)",
                        description="Train every method through the dataset's stream at each buffer size, seed and "
@@ -64,13 +64,16 @@ def add_parser(sub) -> None:
     p.add_argument("--simulate", action="store_true",
                    help="also judge each final model's grasps in simulation (seen and unseen objects)")
     p.add_argument("--workers", type=count, metavar="N",
-                   help="cells run in N processes at once, with the same numbers as in one (default: every core)")
+                   help="cells run in N processes (or Ray tasks) at once, with the same numbers as in one (default: "
+                        "every core, or every CPU of the Ray cluster)")
+    add_execution_options(p, "the cells")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--restart", action="store_true", help="delete the bench in --out, if it is one, and start over")
     p.set_defaults(run=run_bench_command)
 
 
 def run_bench_command(args) -> int:
+    from nicag.cli.options import execution_from
     from nicag.cl.bench import run_bench
 
     params: dict = {}
@@ -78,7 +81,7 @@ def run_bench_command(args) -> int:
         params.setdefault(method, {})[param] = value
     out = run_bench(args.data, args.out, preset=args.preset, methods=args.methods, buffers=args.buffers,
                     seeds=args.seeds, orders=args.orders, epochs=args.epochs, batch_size=args.batch_size, params=params, simulate=args.simulate,
-                    workers=args.workers, progress=not args.quiet, restart=args.restart,
+                    workers=args.workers, execution=execution_from(args), progress=not args.quiet, restart=args.restart,
                     say=lambda message: print(message, file=sys.stderr))
     from nicag.cl.report import table2
 

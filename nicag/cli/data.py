@@ -10,7 +10,7 @@ def add_parser(sub) -> None:
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
 
-    from nicag.cli.options import count
+    from nicag.cli.options import add_execution_options, count
 
     make = actions.add_parser("make", help="synthesize grasps object by object into a dataset folder (resumable)")
     make.add_argument("--hand", required=True, help="a registered hand name or a URDF path")
@@ -29,12 +29,13 @@ def add_parser(sub) -> None:
     make.add_argument("--min-grasps", type=count, metavar="N",
                       help="objects with fewer grasps are skipped (default: the preset's, quick 100, paper 1000)")
     make.add_argument("--points", type=count, metavar="N", help="points per object cloud (default 1024)")
-    make.add_argument("--workers", type=count, metavar="N", help="processes (default: every core)")
+    make.add_argument("--workers", type=count, metavar="N",
+                      help="processes, or Ray tasks at once (default: every core, or every CPU of the Ray cluster)")
     make.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     make.add_argument("--give-up-after", type=int, default=None, metavar="N",
                       help="stop with the commonest rejection reasons when the first N objects give no grasp at all "
                            "(default 3; 0: never)")
-    make.add_argument("--ray", action="store_true", help="run objects as Ray tasks when Ray is installed")
+    add_execution_options(make, "the objects' syntheses")
     make.add_argument("--quiet", action="store_true", help="no progress bar")
     make.add_argument("--restart", action="store_true",
                       help="delete the dataset in --out, if `nicag data make` made it, and start over")
@@ -70,6 +71,7 @@ def add_parser(sub) -> None:
 
 
 def run_make(args) -> int:
+    from nicag.cli.options import execution_from
     from nicag.data.make import GIVE_UP_AFTER_EMPTY, make_dataset
     from nicag.errors import InputError
 
@@ -82,7 +84,7 @@ def run_make(args) -> int:
     dataset = make_dataset(
         args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
         grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,
-        object_params=params, synthesizer=args.synthesizer, use_ray=args.ray, progress=not args.quiet,
+        object_params=params, synthesizer=args.synthesizer, execution=execution_from(args), progress=not args.quiet,
         restart=args.restart, log=lambda message: print(message, file=sys.stderr), give_up_after_empty=give_up,
     )
     summary = dataset.summary()

@@ -15,3 +15,34 @@ def count(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
     return value
 
+
+
+def cpus(text: str) -> float:
+    """A positive number of CPUs (fractions allowed, as Ray takes them)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def add_execution_options(parser, what: str) -> None:
+    """--backend, --address and --cpus-per-task: where `what` runs (nicag.execution)."""
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help=f"where {what} run: local processes (the default) or Ray (pip install -e \".[ray]\")")
+    parser.add_argument("--address", metavar="auto|HOST:PORT",
+                        help="with --backend ray: the cluster to join (default: start Ray on this machine)")
+    parser.add_argument("--cpus-per-task", type=cpus, default=1.0, metavar="N",
+                        help="with --backend ray: CPUs reserved for each task (default 1)")
+
+
+def execution_from(args):
+    """The ExecutionConfig that --backend, --address and --cpus-per-task ask for."""
+    from nicag.errors import InputError
+    from nicag.execution import ExecutionConfig
+
+    if args.backend != "ray" and (args.address is not None or args.cpus_per_task != 1.0):
+        raise InputError("--address and --cpus-per-task are for --backend ray")
+    return ExecutionConfig(backend=args.backend, address=args.address, cpus_per_task=args.cpus_per_task)

@@ -18,7 +18,7 @@ def _threshold(text: str) -> float:
 
 
 def add_parser(sub) -> None:
-    from nicag.cli.options import count
+    from nicag.cli.options import add_execution_options, count
     from nicag.run.loop import DEFAULT_HAND, DEFAULT_STRATEGY
     from nicag.run.presets import RUN_PRESETS
 
@@ -47,7 +47,10 @@ def add_parser(sub) -> None:
                    help="objects whose success rate is below it are re-queued (default: the preset's, quick 0.5, tiny 0.5, "
                         "paper 0.3)")
     p.add_argument("--max-requeues", type=int, metavar="N", help="re-queues per object at most (default: the preset's, 1)")
-    p.add_argument("--workers", type=count, metavar="N", help="processes for synthesis and judging (default: every core)")
+    p.add_argument("--workers", type=count, metavar="N",
+                   help="processes (or Ray tasks at once) for synthesis and judging (default: every core, or every "
+                        "CPU of the Ray cluster)")
+    add_execution_options(p, "synthesis and judging")
     p.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run_command)
@@ -60,13 +63,14 @@ def _objects(values):
 
 
 def run_command(args) -> int:
+    from nicag.cli.options import execution_from
     from nicag.run.loop import run
 
     unseen = _objects(args.unseen)
     say = (lambda message: None) if args.quiet else (lambda message: print(message, file=sys.stderr))
     result = run(args.out, hand=args.hand, strategy=args.strategy, objects=_objects(args.objects), unseen=unseen,
                  data=args.data, preset=args.preset, seed=args.seed, threshold=args.threshold,
-                 max_requeues=args.max_requeues, workers=args.workers, resume=args.resume,
+                 max_requeues=args.max_requeues, workers=args.workers, resume=args.resume, execution=execution_from(args),
                  progress=not args.quiet, say=say)
     m = result["metrics"]
     print(f"{args.out}: {len(result['experiences'])} experiences ({len(result['requeues'])} re-queued), "

@@ -13,6 +13,8 @@ RENDER_LIMIT = 16  # pictures in a --render grid; each is simulated again to dra
 
 def add_parser(sub) -> None:
     """Register `nicag sim` and its actions on an argparse subparsers object."""
+    from nicag.cli.options import add_execution_options, count
+
     parser = sub.add_parser("sim", help="grasp simulation (the success test)")
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
@@ -37,6 +39,10 @@ def add_parser(sub) -> None:
     evaluate.add_argument("--mass", type=float, help="object mass in kg (default: the object's own)")
     evaluate.add_argument("--hull", action="store_true", help="collide the object as one convex hull (faster, coarse)")
     evaluate.add_argument("--quiet", action="store_true", help="print only the summary")
+    evaluate.add_argument("--workers", type=count, default=1, metavar="N",
+                          help="judge the grasps in chunks on N processes, or N Ray tasks at once (default 1: here)")
+    evaluate.add_argument("--chunk-size", type=count, default=16, metavar="N", help="grasps per task (default 16)")
+    add_execution_options(evaluate, "the chunks of grasps")
     evaluate.set_defaults(run=run_eval)
 
 
@@ -118,6 +124,7 @@ def run_eval(args) -> int:
 
     import numpy as np
 
+    from nicag.cli.options import execution_from
     from nicag.grasp import Grasp
     from nicag.hand import load_hand
     from nicag.io import write_text_atomic
@@ -145,7 +152,8 @@ def run_eval(args) -> int:
         changes["object_mass"] = args.mass
     config = SimConfig.preset(args.preset).replace(**changes)
     simulator = GraspSimulator(hand, obj, config)
-    results = simulator.evaluate(grasps, progress=len(grasps) > 20 and not args.quiet)
+    results = simulator.evaluate(grasps, progress=len(grasps) > 20 and not args.quiet, workers=args.workers,
+                                 execution=execution_from(args), chunk_size=args.chunk_size)
     if not args.quiet:
         directions = len(config.gravity_directions)
         print(f"{'grasp':>6}  {'result':<22}{'held in':>8}{'moved (mm)':>11}{'turned (deg)':>13}{'fingers':>8}"

@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -131,12 +130,6 @@ def _run_task(task: _Task, queue=None) -> tuple[int, GraspExperience, dict]:
     return task.index, experience, figures
 
 
-def _worker_init() -> None:
-    import torch
-
-    torch.set_num_threads(1)  # one process per core; threads inside would fight for it
-
-
 # ---- the run ---------------------------------------------------------------------------------
 def make_dataset(
     out: str | Path,
@@ -153,7 +146,7 @@ def make_dataset(
     object_params: Mapping[str, Any] | None = None,
     synthesis=None,
     synthesizer: str | None = None,
-    use_ray: bool = False,
+    execution=None,
     progress: bool = True,
     stop_after: int | None = None,
     log: Callable[[str], None] | None = None,
@@ -167,8 +160,11 @@ def make_dataset(
     given) or a sequence of GraspObjects. Unset sizes come from the preset. seed: the base
     seed (each object's seed is `object_seed(name, seed)`; the stream order is shuffled
     with it). stop_after: commit at most this many objects in this call, then return (the
-    dataset stays incomplete and a later call continues). use_ray: run objects as Ray tasks
-    when Ray is installed (processes otherwise). The folder records its job (nicag.jobs):
+    dataset stays incomplete and a later call continues). execution: where the objects'
+    tasks run (nicag.execution: None or "local" for processes, "ray" or an
+    ExecutionConfig for Ray); workers: processes, or Ray tasks in flight (None: every
+    core, or every CPU of the Ray cluster). A task whose worker dies is run again; the
+    dataset is the same on every backend. The folder records its job (nicag.jobs):
     other settings or objects are refused naming the difference, unless `restart`, which
     deletes the folder and starts over. When the first `give_up_after_empty` objects all
     give no grasp (None or 0: never), the run stops with a DatasetError listing the
@@ -189,7 +185,11 @@ def make_dataset(
     per_object = _positive(p.grasps if grasps is None else grasps, "grasps")
     minimum = min(per_object, _positive(p.min_grasps if min_grasps is None else min_grasps, "min_grasps"))
     n_points = _positive(p.points if points is None else points, "points")
-    workers = _workers(p.workers if workers is None else workers)
+    from nicag.execution import available_config
+
+    execution = available_config(execution)
+    workers = p.workers if workers is None else workers
+    workers = None if workers is None and execution.backend == "ray" else _workers(workers)
     name = SYNTHESIZER if synthesizer is None else synthesizer
     config = _synthesis_config(p, name, synthesis)
     sim_config = config.sim_config() if hasattr(config, "sim_config") else _default_sim()
@@ -272,10 +272,13 @@ def make_dataset(
         write_manifest(out, manifest)
         give_up_if_empty()
 
+    from nicag.execution import make_backend, set_single_thread
+
     try:
-        runner = _run_ray if use_ray and _ray_available(log) else _run_processes
-        runner(tasks, workers, commit, on_grasps, lambda: kept >= limit or (stop_after is not None and committed >= stop_after),
-               lambda outstanding: kept + outstanding < limit, progress)
+        with make_backend(execution, workers, set_single_thread) as backend:
+            _run_tasks(backend, tasks, commit, on_grasps,
+                       lambda: kept >= limit or (stop_after is not None and committed >= stop_after),
+                       lambda outstanding: kept + outstanding < limit)
     finally:
         bar.close()
     if (stop_after is None or committed < stop_after) and not manifest["complete"]:
@@ -286,118 +289,39 @@ def make_dataset(
     return GraspDataset(out)
 
 
-def _run_processes(tasks, workers, commit, on_grasps, finished, may_start, progress) -> None:
-    """Run tasks in `workers` processes (or in this one for workers == 1), committing in order."""
-    if workers == 1:
-        for task in tasks:
-            if finished() or not may_start(0):
-                return
-            _, experience, figures = _run_task(task, _Direct(on_grasps))
-            commit(experience, figures, task.seed)
-        return
-    import multiprocessing
-    import queue as queue_module
+def _run_tasks(backend, tasks, commit, on_grasps, finished, may_start) -> None:
+    """Run tasks on `backend` (nicag.execution), committing results in the set's order.
+
+    Work starts only while it can be needed (never more than the limit can use), and a
+    result is committed once, whichever worker (or retry of a lost one) produced it.
+    """
     from concurrent.futures import FIRST_COMPLETED, wait
-    from concurrent.futures.process import BrokenProcessPool
 
-    from nicag.processes import watched_manager, worker_pool
-
-    context = multiprocessing.get_context("spawn")
-    manager = watched_manager(context) if progress else None  # it, too, ends with this process
-    updates = manager.Queue() if manager else None
     todo = list(tasks)
     running, ready = {}, {}
     next_commit = 0
-    try:
-        with worker_pool(workers, context, _worker_init) as pool:
-            while True:
-                # start work while it can only be needed: never more than the limit can use
-                while todo and len(running) < workers and may_start(len(running) + len(ready)) and not finished():
-                    task = todo.pop(0)
-                    running[pool.submit(_run_task, task, updates)] = task
-                if not running and not ready:
-                    return
-                done, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
-                while updates is not None:
-                    try:
-                        on_grasps(updates.get_nowait()[1])
-                    except queue_module.Empty:
-                        break
-                for future in done:
-                    task = running.pop(future)
-                    try:
-                        ready[task.index] = (future.result(), task)
-                    except BrokenProcessPool:
-                        raise DatasetError(
-                            f"a worker process died while synthesizing {task.name!r} (killed, out of memory, or "
-                            "started from a main module that worker processes cannot import, such as stdin); "
-                            "what was committed is kept: run again, or with workers=1") from None
-                # commit in the set's order
-                while next_commit < len(tasks) and tasks[next_commit].index in ready:
-                    (index, experience, figures), task = ready.pop(tasks[next_commit].index)
-                    commit(experience, figures, task.seed)
-                    next_commit += 1
-                    if finished():
-                        for future in running:
-                            future.cancel()
-                        return
-    finally:
-        if manager is not None:
-            manager.shutdown()
-
-
-class _Direct:
-    """A stand-in for a process queue that hands updates straight to the progress bar."""
-
-    def __init__(self, on_grasps):
-        self.on_grasps = on_grasps
-
-    def put(self, item) -> None:
-        self.on_grasps(item[1])
-
-
-def _ray_available(log) -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        message = "ray is not installed; running the objects in local processes instead"
-        if log is None:
-            warnings.warn(message, stacklevel=3)
-        else:
-            log(message)
-        return False
-    return True
-
-
-def _run_ray(tasks, workers, commit, on_grasps, finished, may_start, progress) -> None:
-    """The same as _run_processes with Ray tasks (a cluster when `ray.init` finds one)."""
-    import ray
-
-    ray.init(ignore_reinit_error=True)
-    remote = ray.remote(_run_task)
-    todo = list(tasks)
-    running, ready, next_commit = {}, {}, 0
-    parallel = max(workers, int(ray.available_resources().get("CPU", workers)))
-    while True:
-        while todo and len(running) < parallel and may_start(len(running) + len(ready)) and not finished():
-            task = todo.pop(0)
-            running[remote.remote(task)] = task
-        if not running and not ready:
-            return
-        done, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
-        for ref in done:
-            task = running.pop(ref)
-            index, experience, figures = ray.get(ref)
-            on_grasps(len(experience))
-            ready[task.index] = ((index, experience, figures), task)
-        while ready and next_commit < len(tasks) and tasks[next_commit].index in ready:
-            (index, experience, figures), task = ready.pop(tasks[next_commit].index)
-            commit(experience, figures, task.seed)
-            next_commit += 1
-            if finished():
-                for ref in running:
-                    ray.cancel(ref, force=True)
+    with backend.channel(lambda item: on_grasps(item[1])) as progress:
+        while True:
+            while (todo and len(running) < backend.parallel and may_start(len(running) + len(ready))
+                   and not finished()):
+                task = todo.pop(0)
+                running[backend.submit(_run_task, task, progress.sender)] = task
+            if not running and not ready:
                 return
+            done, _ = wait(running, timeout=0.5, return_when=FIRST_COMPLETED)
+            progress.pump()
+            for future in done:
+                ready[running.pop(future).index] = future
+            # commit in the set's order
+            while next_commit < len(tasks) and tasks[next_commit].index in ready:
+                task = tasks[next_commit]
+                _, experience, figures = ready.pop(task.index).result()
+                commit(experience, figures, task.seed)
+                next_commit += 1
+                if finished():
+                    for future in running:
+                        future.cancel()
+                    return
 
 
 # ---- helpers ---------------------------------------------------------------------------------

@@ -17,7 +17,6 @@ object, training runs on one thread from the restored state.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import time
@@ -54,9 +53,10 @@ class RunSetup:
     seed: int
     threshold: float
     max_requeues: int
-    workers: int
+    workers: int | None  # processes, or Ray tasks in flight (None: every CPU of the Ray cluster)
     dataset: object = None  # a GraspDataset when the data come from --data
     limit: int | None = None  # objects drawn from a set: the first this many that give enough grasps
+    execution: object = None  # where synthesis and judging run (nicag.execution); not part of the job
 
     def options(self) -> dict:
         from nicag.data.storage import hand_record
@@ -69,7 +69,7 @@ class RunSetup:
 
 def prepare(hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
             preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
-            workers: int | None = None) -> RunSetup:
+            workers: int | None = None, execution=None) -> RunSetup:
     """Check every input of a run before anything is written (errors name the bad item)."""
     import os
 
@@ -93,9 +93,12 @@ def prepare(hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, u
     max_requeues = p.max_requeues if max_requeues is None else max_requeues
     if isinstance(max_requeues, bool) or not isinstance(max_requeues, int) or max_requeues < 0:
         raise InputError(f"max_requeues must be a non-negative integer, got {max_requeues!r}")
-    if workers is None:
+    from nicag.execution import available_config
+
+    execution = available_config(execution)
+    if workers is None and execution.backend != "ray":
         workers = p.workers or max(1, os.cpu_count() or 1)
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InputError(f"workers must be a positive integer, got {workers!r}")
     dataset = None
     if data is not None:
@@ -126,7 +129,7 @@ def prepare(hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, u
     if both:
         raise InputError(f"--unseen: {', '.join(both)} also in the stream; unseen objects are never trained on")
     return RunSetup(hand, strategy, seen, others, p, int(seed), float(threshold), int(max_requeues), workers, dataset,
-                    limit if data is None else None)
+                    limit if data is None else None, execution)
 
 
 # ---- the work done in worker processes -----------------------------------------------------------
@@ -168,24 +171,6 @@ def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0)
 def verdict(quality: dict) -> float:
     """The success rate an object is judged by: after refinement when there was one."""
     return quality.get("refined", quality)["success_rate"]
-
-
-def _worker_init() -> None:
-    torch.set_num_threads(1)
-
-
-class _InProcess:
-    """The pool's interface, run here: for one worker."""
-
-    def submit(self, function, *args):
-        from concurrent.futures import Future
-
-        future = Future()
-        try:
-            future.set_result(function(*args))
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller through the future
-            future.set_exception(exc)
-        return future
 
 
 # ---- the run -----------------------------------------------------------------------------------------
@@ -267,7 +252,7 @@ class ClosedLoop:
             while position < len(items) and len(kept) < limit:
                 # start work ahead, never more than the limit can still use
                 ahead = position + len(running)
-                while (ahead < len(items) and len(running) < self.setup.workers
+                while (ahead < len(items) and len(running) < self.pool.parallel
                        and len(kept) + len(running) < limit):
                     item = items[ahead]
                     key = experience_key(item["object"], item["round"])
@@ -387,11 +372,9 @@ class ClosedLoop:
 
     # -- the loop ------------------------------------------------------------------------------------
     def run(self, stop_after: int | None = None) -> dict:
-        import multiprocessing
-
         from nicag.cl.template import make_strategy
         from nicag.model import GraspCVAE, make_model_config
-        from nicag.processes import worker_pool
+        from nicag.execution import make_backend, set_single_thread
         from nicag.sealed import save_sealed
 
         setup, p = self.setup, self.setup.preset
@@ -413,10 +396,8 @@ class ClosedLoop:
             else:
                 self.state = self._fresh_state()
             done_now = 0
-            context = multiprocessing.get_context("spawn")
-            pool_context = worker_pool(setup.workers, context, _worker_init) if setup.workers > 1 else None
-            with (pool_context or contextlib.nullcontext()) as pool:
-                self.pool = pool or _InProcess()
+            with make_backend(setup.execution, setup.workers, set_single_thread) as backend:
+                self.pool = backend
                 if not self.state["done"]:
                     self.state["queue"] = self.ensure_data(self.state["queue"], limit=setup.limit)
                     if not self.state["queue"] and not self.state["experiences"]:
@@ -554,17 +535,19 @@ def _uses_memory(strategy: str) -> bool:
 def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
         preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
         workers: int | None = None, resume: bool = False, progress: bool = True,
-        say: Callable[[str], None] | None = None, stop_after: int | None = None) -> dict:
+        say: Callable[[str], None] | None = None, stop_after: int | None = None, execution=None) -> dict:
     """Run the closed loop into folder `out` (see the module doc); returns the run's summary.
 
     out must not exist (or be empty) unless `resume`, which continues the run there with
     the same inputs and options. stop_after: train at most this many experiences in this
-    call, then return (the run stays unfinished; resume continues it).
+    call, then return (the run stays unfinished; resume continues it). execution: where
+    synthesis and judging run (nicag.execution: "local" processes by default, or "ray");
+    the run's numbers are the same on either.
     """
     from nicag.jobs import Job, claim_folder, input_record, read_job
     from nicag.run.inputs import objects_digest
 
-    setup = prepare(hand, strategy, objects, unseen, data, preset, seed, threshold, max_requeues, workers)
+    setup = prepare(hand, strategy, objects, unseen, data, preset, seed, threshold, max_requeues, workers, execution)
     out = Path(out)
     inputs = {"objects": {"path": None, "sha256": objects_digest(setup.objects)},
               "unseen": {"path": None, "sha256": objects_digest(setup.unseen)}}

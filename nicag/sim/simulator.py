@@ -73,14 +73,24 @@ class GraspSimulator:
         depth, volume = self._contact.overlap(grasp, pitch=self.config.overlap_pitch)
         return float(depth[0]), float(volume[0])
 
-    def evaluate(self, grasps, progress: bool = False, stop_at_failure: bool = False) -> list[GraspResult]:
+    def evaluate(self, grasps, progress: bool = False, stop_at_failure: bool = False, workers: int | None = 1,
+                 execution=None, chunk_size: int | None = None) -> list[GraspResult]:
         """One GraspResult per grasp (a single grasp gives a list of one), in order.
 
         progress: show a progress bar with rate and ETA. stop_at_failure: stop each grasp
         at the first gravity direction that fails (same verdicts, fewer directions tried:
-        `directions_held` then counts only those).
+        `directions_held` then counts only those). workers, execution: judge the grasps
+        in chunks of `chunk_size` (default 16) on that many worker processes, or on Ray
+        (nicag.execution; workers None: every core or Ray CPU), with the same results.
         """
         t, q, theta = grasp_arrays(grasps, self.hand.spec.dof)
+        from nicag.execution import execution_config
+
+        if execution_config(execution).backend != "local" or workers != 1:
+            from nicag.sim.parallel import DEFAULT_CHUNK, evaluate_chunks
+
+            return evaluate_chunks(self, t, q, theta, workers, execution, chunk_size or DEFAULT_CHUNK, progress,
+                                   stop_at_failure)
         indices = range(len(t))
         if progress:
             from tqdm import tqdm
