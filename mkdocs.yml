@@ -52,5 +52,6 @@ nav:
       - CLI reference: cli.md
       - Python API: api.md
       - Run and dataset folders: runs.md
+      - Scaling out: scaling.md
       - Paper-to-code map: paper_map.md
       - Benchmark results: benchmarks.md

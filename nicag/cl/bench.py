@@ -200,8 +200,10 @@ def _run_parallel(data_dir, out, todo, config, model_preset, params, workers, ex
 
     workers = None if workers is None else min(workers, len(todo))
     with make_backend(execution, workers) as backend, backend.channel(bar.update) as progress:
-        pending = {backend.submit(_cell_task, str(data_dir), str(out), c, config, model_preset, params.get(c.method),
-                                  progress.sender) for c in todo}
+        # absolute paths: a Ray worker does not start in this process's directory
+        data, folder = str(Path(data_dir).resolve()), str(Path(out).resolve())
+        pending = {backend.submit(_cell_task, data, folder, c, config, model_preset, params.get(c.method), progress.sender)
+                   for c in todo}
         while pending:
             done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             progress.pump()
