@@ -29,6 +29,21 @@ PAPER_1K = {
 }
 
 
+# Table 2 of the paper at 5K: mAL on test sets without rotation
+PAPER_5K_MAL = {"er": 5.094, "er-rm": 5.077, "ni-wl": 5.144, "ni-wl-rd": 4.768, "ni-wl-rm": 4.855, "ni-wl-rm-kd": 4.490}
+
+
+def _paired(results, method: str, other: str, buffer: int, key: str = "mean_average_loss", view: str = "plain"):
+    """[(method's, other's)] figures of the runs (seed, order) both have, at `buffer` (0 for
+    a method without one)."""
+    def by_run(name):
+        return {(r["cell"]["seed"], r["cell"]["order"]): r["metrics"][view][key] for r in results
+                if r["cell"]["method"] == name and r["cell"]["buffer"] in (0, buffer)}
+
+    mine, theirs = by_run(method), by_run(other)
+    return [(mine[k], theirs[k]) for k in sorted(mine) if k in theirs]
+
+
 def _fmt(mean, half, digits=2) -> str:
     if mean is None:
         return "—"
@@ -42,7 +57,8 @@ def main() -> None:
     parser.add_argument("bench", help="a nicag bench folder")
     parser.add_argument("--buffer", type=int, help="the buffer size to check (default: the smallest in the folder)")
     args = parser.parse_args()
-    rows = table2(load_results(args.bench))
+    results = load_results(args.bench)
+    rows = table2(results)
     buffers = sorted({r["buffer"] for r in rows if r["buffer"]})
     buffer = args.buffer or (buffers[0] if buffers else 0)
     chosen = {r["method"]: r for r in rows if r["buffer"] in (0, buffer)}
@@ -65,15 +81,21 @@ def main() -> None:
     for other in ("er", "er-rm"):
         if other in mal:
             verdict = "reproduced" if mal[kd] < mal[other] else "NOT reproduced"
+            pairs = _paired(results, kd, other, buffer)
             print(f"claim 1: mAL NI-WL-RM-KD {mal[kd]:.2f} < {display_name(other)} {mal[other]:.2f}: {verdict} "
-                  f"({100 * (1 - mal[kd] / mal[other]):.1f}% lower; paper {100 * (1 - 4.950 / PAPER_1K[other][0]):.1f}%)")
-    for other in ("finetune", "ewc", "si"):
-        if other in forgetting and forgetting[other] > 0:
-            cut = 100 * (1 - forgetting[kd] / forgetting[other])
-            paper = 100 * (1 - 0.169 / PAPER_1K[other][1])
-            print(f"claim 2: F NI-WL-RM-KD {forgetting[kd]:.3f} vs {display_name(other)} {forgetting[other]:.3f}: "
-                  f"{cut:.1f}% less (paper {paper:.1f}%): {'reproduced' if cut >= 80 else 'NOT reproduced'} "
-                  f"(reproduced means at least 80% less)")
+                  f"({100 * (1 - mal[kd] / mal[other]):.1f}% lower; paper {100 * (1 - 4.950 / PAPER_1K[other][0]):.1f}%); "
+                  f"lower in {sum(a < b for a, b in pairs)} of {len(pairs)} runs: "
+                  + ", ".join(f"{a:.0f} / {b:.0f}" for a, b in pairs))
+    rotated_f = {m: r["f_rotated_mean"] for m, r in chosen.items()}
+    for view, figures in (("plain", forgetting), ("rotated", rotated_f)):
+        for other in ("finetune", "ewc", "si"):
+            if other in figures and figures[other] > 0:
+                cut = 100 * (1 - figures[kd] / figures[other])
+                column = 1 if view == "plain" else 3
+                paper = 100 * (1 - PAPER_1K[kd][column] / PAPER_1K[other][column])
+                print(f"claim 2 ({view} test sets): F NI-WL-RM-KD {figures[kd]:.3f} vs {display_name(other)} "
+                      f"{figures[other]:.3f}: {cut:.1f}% less (paper {paper:.1f}%): "
+                      f"{'reproduced' if cut >= 80 else 'NOT reproduced'} (reproduced means at least 80% less)")
     if "offline" in mal:
         above = 100 * (mal[kd] / mal["offline"] - 1)
         print(f"claim 3: mAL NI-WL-RM-KD {mal[kd]:.2f} vs IID-Offline {mal['offline']:.2f}: {above:+.1f}% "
@@ -85,6 +107,19 @@ def main() -> None:
     pairs = [(a, b) for i, a in enumerate(theirs) for b in theirs[i + 1:]]
     agree = sum((mal[a] < mal[b]) for a, b in pairs)
     print(f"pairs ordered as in the paper: {agree} of {len(pairs)}")
+    if len(buffers) > 1:
+        print(f"\nevery buffer ({', '.join(map(str, buffers))} grasps), mAL without rotation; the paper's at 1K and 5K:")
+        print("| method | buffer | runs | mAL | F | mAL rot. | F rot. | final L | paper mAL 1K | paper mAL 5K |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for row in sorted(rows, key=lambda r: (r["buffer"] > 0, r["buffer"])):
+            m = row["method"]
+            final = [r["metrics"]["plain"]["final_average_loss"] for r in results
+                     if r["cell"]["method"] == m and r["cell"]["buffer"] == row["buffer"]]
+            print(f"| {display_name(m)} | {row['buffer'] or '—'} | {row['runs']} | "
+                  f"{_fmt(row['mal_plain_mean'], row['mal_plain_half'])} | {_fmt(row['f_plain_mean'], row['f_plain_half'])} | "
+                  f"{_fmt(row['mal_rotated_mean'], row['mal_rotated_half'])} | "
+                  f"{_fmt(row['f_rotated_mean'], row['f_rotated_half'])} | {np.mean(final):.1f} | "
+                  f"{_fmt(PAPER_1K.get(m, (None,))[0], None, 3)} | {_fmt(PAPER_5K_MAL.get(m), None, 3)} |")
 
 
 if __name__ == "__main__":

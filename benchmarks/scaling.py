@@ -30,6 +30,7 @@ import shutil
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -59,6 +60,21 @@ def task_overhead(backend_name: str, n: int = 200) -> tuple[float, float]:
     return started, per_task
 
 
+@contextmanager
+def _fresh(backend_name: str):
+    """For Ray: a new local instance around the block, so no run finds workers another warmed."""
+    if backend_name != "ray":
+        yield
+        return
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
 def synthesis(objects, grasps: int, workers: int, backend_name: str) -> dict:
     from nicag.data.make import make_dataset
 
@@ -72,7 +88,7 @@ def synthesis(objects, grasps: int, workers: int, backend_name: str) -> dict:
         records = manifest["experiences"] + manifest["skipped"]
         return {"wall": wall, "attempts": sum(r["attempts"] for r in records),
                 "grasps": sum(r.get("grasps", 0) for r in manifest["experiences"]),
-                "cpu": sum(r["seconds"] for r in records),
+                "cpu": sum(r["seconds"] for r in records), "longest": max(r["seconds"] for r in records),
                 "digest": [(e["name"], e["sha256"]) for e in manifest["experiences"]]}
     finally:
         shutil.rmtree(folder, ignore_errors=True)
@@ -86,8 +102,11 @@ def simulation(simulator, grasps, workers: int, backend_name: str) -> dict:
 
 
 def sim_grasps(data: str | None, n: int):
+    import torch
+
     import nicag
     from nicag.evaluate import random_wrist_grasps
+    from nicag.grasp import Grasp
     from nicag.objects import load_object_set
 
     hand = nicag.load_hand("dlr_hit2")
@@ -96,7 +115,11 @@ def sim_grasps(data: str | None, n: int):
 
         dataset = open_dataset(data)
         experience = dataset.experience(dataset.names[0])
-        return hand, experience.object(), experience.grasps[:n], f"{min(n, len(experience))} held grasps of {experience.name} from {data}"
+        g = experience.grasps
+        repeat = torch.arange(n) % len(g)  # the held grasps over again when n is more than there are
+        grasps = Grasp(g.t[repeat], g.q[repeat], g.theta[repeat])
+        return hand, experience.object(), grasps, (f"{n} held grasps of {experience.name} from {data} (its "
+                                                   f"{len(g)} grasps, repeated)")
     obj = load_object_set("household")["cylinder_00"]
     return hand, obj, random_wrist_grasps(hand, obj, n, seed=0), f"{n} grasps at random wrist poses on {obj.name}"
 
@@ -107,6 +130,7 @@ def main() -> None:
     parser.add_argument("--grasps", type=int, default=6)
     parser.add_argument("--sim-grasps", type=int, default=48)
     parser.add_argument("--data", help="a dataset folder: its first experience's grasps are simulated, its record extrapolated")
+    parser.add_argument("--parts", default="abcd", help="which parts to run (default abcd; d needs b)")
     args = parser.parse_args()
 
     import ray
@@ -114,38 +138,56 @@ def main() -> None:
 
     import nicag
     from _machine import cpu_name
-    from nicag.objects import load_object_set
-    from nicag.sim.simulator import GraspSimulator
 
     print(f"# {cpu_name()}, {os.cpu_count()} CPU cores, Python {sys.version.split()[0]}, torch {torch.__version__}, "
           f"ray {ray.__version__}, nicag {nicag.__version__}")
+    if "a" in args.parts:
+        overheads()
+    if "b" in args.parts:
+        runs = synthesis_part(args)
+    if "c" in args.parts:
+        simulation_part(args)
+    if "b" in args.parts and "d" in args.parts:
+        extrapolation(args, runs)
+
+
+def overheads() -> None:
     print("\n## (a) task overhead, 2 workers")
     print(f"{'backend':<8}{'start (s)':>11}{'ms per task':>13}")
     for name in ("local", "ray"):
         started, per_task = task_overhead(name)
         print(f"{name:<8}{started:>11.2f}{per_task:>13.2f}")
 
-    t0 = time.perf_counter()
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
-    ray_start = time.perf_counter() - t0
-    print(f"\na local Ray instance of 2 CPUs started in {ray_start:.1f} s; the Ray runs below join it")
+
+def synthesis_part(args) -> dict:
+    from nicag.objects import load_object_set
+
+    print("\nevery Ray run below starts its own local Ray instance of 2 CPUs first (its start is not in the wall "
+          "time; its workers start cold, as local processes do) and stops it after")
 
     household = load_object_set("household")
     objects = [household[name] for name in household.names()[: args.objects]]
     print(f"\n## (b) synthesis: {len(objects)} household objects ({', '.join(o.name for o in objects)}), "
           f"{args.grasps} grasps each, the quick preset's optimize settings")
     print(f"{'backend':<8}{'workers':>8}{'wall (s)':>10}{'candidates/s':>14}{'grasps/s':>10}{'speed-up':>10}"
-          f"{'Ray / local':>13}")
+          f"{'Ray / local':>13}{'task-s':>8}{'longest task (s)':>18}")
     runs = {}
     for workers in (1, 2):
         for name in ("local", "ray"):
-            runs[name, workers] = r = synthesis(objects, args.grasps, workers, name)
+            with _fresh(name):
+                runs[name, workers] = r = synthesis(objects, args.grasps, workers, name)
             speedup = runs[name, 1]["wall"] / r["wall"]
             ratio = f"{r['wall'] / runs['local', workers]['wall']:.3f}" if name == "ray" else "-"
             print(f"{name:<8}{workers:>8}{r['wall']:>10.1f}{r['attempts'] / r['wall']:>14.2f}"
-                  f"{r['grasps'] / r['wall']:>10.3f}{speedup:>10.2f}{ratio:>13}")
+                  f"{r['grasps'] / r['wall']:>10.3f}{speedup:>10.2f}{ratio:>13}{r['cpu']:>8.0f}{r['longest']:>18.1f}")
+    print("task-s: the tasks' own seconds summed; with 2 workers the wall time cannot fall below the longest task")
     same = len({json.dumps(r["digest"]) for r in runs.values()}) == 1
     print(f"the same dataset (every experience file's sha256) from all {len(runs)} runs: {'yes' if same else 'NO'}")
+    return runs
+
+
+def simulation_part(args) -> None:
+    from nicag.sim.simulator import GraspSimulator
 
     hand, obj, grasps, what = sim_grasps(args.data, args.sim_grasps)
     simulator = GraspSimulator(hand, obj)
@@ -154,7 +196,8 @@ def main() -> None:
     sims = {}
     for workers in (1, 2):
         for name in ("local", "ray"):
-            sims[name, workers] = s = simulation(simulator, grasps, workers, name)
+            with _fresh(name):
+                sims[name, workers] = s = simulation(simulator, grasps, workers, name)
             speedup = sims[name, 1]["wall"] / s["wall"]
             ratio = f"{s['wall'] / sims['local', workers]['wall']:.3f}" if name == "ray" else "-"
             print(f"{name:<8}{workers:>8}{s['wall']:>10.1f}{len(grasps) / s['wall']:>10.2f}{speedup:>10.2f}{ratio:>13}")
@@ -162,27 +205,36 @@ def main() -> None:
     same = all(s["verdicts"] == [(r.success, r.reason) for r in alone] for s in sims.values())
     print(f"held {sims['local', 1]['held']} of {len(grasps)}; the same verdicts as one simulator's on every run: "
           f"{'yes' if same else 'NO'}")
-    ray.shutdown()
+    print("with 1 local worker the grasps are judged here, by a simulator already built; each other worker first "
+          "imports nicag and builds its own (scene, contact evaluator): a fixed cost per worker in the wall time")
 
+
+def extrapolation(args, runs) -> None:
     print(f"\n## (d) EXTRAPOLATION to the paper preset ({PAPER_OBJECTS} objects x {PAPER_GRASPS} grasps = "
           f"{PAPER_OBJECTS * PAPER_GRASPS:,} grasps): an estimate, not a measurement")
     one = runs["local", 1]
     efficiency = runs["local", 1]["wall"] / runs["local", 2]["wall"] / 2
-    sources = [("this run's synthesis", one["cpu"] / max(one["grasps"], 1))]
+    per_candidate = one["cpu"] / max(one["attempts"], 1)
+    print(f"2-worker efficiency measured in (b): {efficiency:.2f}; CPU-s per candidate in (b): {per_candidate:.3f}")
+    sources = []
     if args.data:
         from nicag.data.storage import open_dataset
 
         m = open_dataset(args.data).manifest
         records = m["experiences"] + m["skipped"]
-        sources.append((f"{args.data}'s record", sum(r["seconds"] for r in records)
-                        / max(sum(e["grasps"] for e in m["experiences"]), 1)))
+        kept = max(sum(e["grasps"] for e in m["experiences"]), 1)
+        candidates = sum(r["attempts"] for r in records) / kept
+        sources.append((f"{args.data}'s own record", sum(r["seconds"] for r in records) / kept))
+        sources.append((f"(b)'s rate x {candidates:.2f} candidates per grasp", per_candidate * candidates))
+    else:
+        print("give --data DIR (a dataset made with the preset) for candidates per kept grasp: (b) keeps too few "
+              "grasps per object to say")
     total_grasps = PAPER_OBJECTS * PAPER_GRASPS
-    print(f"2-worker efficiency measured in (b): {efficiency:.2f}")
-    print(f"{'CPU-s per kept grasp from':<40}{'CPU-s':>7}{'CPU-hours':>11}  hours on N machines of C cores")
+    print(f"{'CPU-s per kept grasp from':<46}{'CPU-s':>7}{'CPU-hours':>11}  hours on N machines x C cores")
     for label, per_grasp in sources:
         hours = per_grasp * total_grasps / 3600
         cells = [f"{n} x {c}: {hours / (n * c * efficiency):.1f}" for n, c in ((1, 2), (1, 32), (8, 32), (32, 32))]
-        print(f"{label:<40}{per_grasp:>7.2f}{hours:>11.0f}  " + ", ".join(cells))
+        print(f"{label:<46}{per_grasp:>7.2f}{hours:>11.0f}  " + ", ".join(cells))
 
 
 if __name__ == "__main__":

@@ -48,3 +48,12 @@ class DiesOnceObject(GraspObject):
         if os.getpid() != state["_home"] and not flag.exists():
             flag.write_text(str(os.getpid()))
             os._exit(17)
+
+
+def sleep_span(seconds: float) -> tuple[float, float]:
+    """(start, end) wall-clock times of a sleep, to see which tasks ran at once."""
+    import time
+
+    start = time.time()
+    time.sleep(seconds)
+    return start, time.time()

@@ -174,3 +174,30 @@ def test_bench_numbers_are_the_same_on_every_backend(backend_name, stream_data, 
     assert [(r["key"], r["R"]) for r in got["cells"]] == [(r["key"], r["R"]) for r in serial_bench["cells"]]
     assert json.loads((tmp_path / "bench" / "cells" / "er_m8_s0_o0" / "result.json").read_text())["R"] == \
         serial_bench["cells"][1]["R"]
+
+
+def test_sim_eval_judges_chunks_on_workers_with_the_same_verdicts(backend_name, dlr, tmp_path, capsys):
+    import numpy as np
+
+    from nicag.evaluate import random_wrist_grasps
+    from nicag.objects import as_object
+
+    mesh = trimesh.creation.box(extents=(0.05, 0.06, 0.08))
+    mesh.export(tmp_path / "box.stl")
+    g = random_wrist_grasps(dlr, as_object(mesh, name="box"), 4, seed=1)
+    np.savez(tmp_path / "grasps.npz", t=g.t.numpy(), q=g.q.numpy(), theta=g.theta.numpy())
+    common = ["sim", "eval", "--object", str(tmp_path / "box.stl"), "--grasps", str(tmp_path / "grasps.npz"),
+              "--preset", "paper"]
+    outputs = []
+    for extra in ([], ["--workers", "2", "--chunk-size", "1", "--backend", backend_name]):
+        assert main(common + extra + ["--out", str(tmp_path / f"{len(extra)}.json")]) == 0
+        outputs.append(json.loads((tmp_path / f"{len(extra)}.json").read_text()))
+    capsys.readouterr()
+    serial, parallel = ([(r["success"], r["reason"]) for r in o["results"]] for o in outputs)
+    assert serial == parallel and outputs[0]["success_rate"] == outputs[1]["success_rate"]
+
+
+def test_ray_runs_at_most_workers_tasks_at_once(ray_instance):
+    with make_backend("ray", workers=1) as backend:  # on an instance of 2 CPUs
+        spans = sorted(f.result() for f in [backend.submit(tasks.sleep_span, 0.5) for _ in range(3)])
+    assert all(later[0] >= earlier[1] for earlier, later in zip(spans, spans[1:])), spans

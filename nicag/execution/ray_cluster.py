@@ -7,6 +7,8 @@ raises itself is not retried, as a seeded task would only raise it again.
 from __future__ import annotations
 
 import os
+import threading
+from collections import deque
 from concurrent.futures import Future
 
 from nicag.errors import InputError, WorkerLostError
@@ -49,7 +51,10 @@ class RayBackend:
         self.initializer, self.initargs = initializer, tuple(initargs)
         self.parallel = workers or 1
         self._owns = False
-        self._running: dict = {}
+        self._running: dict = {}  # ObjectRef: the Future handed out, for tasks on Ray
+        self._waiting: deque = deque()  # (Future, function, args) not yet handed to Ray
+        self._lock = threading.RLock()
+        self._ray = None
 
     def __enter__(self):
         ray = import_ray()
@@ -80,17 +85,27 @@ class RayBackend:
 
     def close(self, abort: bool = False) -> None:
         """Wait for the running tasks (abort: cancel them) and leave Ray."""
-        ray = getattr(self, "_ray", None)
+        ray = self._ray
         if ray is None:
             return
-        for ref, future in list(self._running.items()):
-            if abort:
+        if abort:
+            with self._lock:
+                waiting, self._waiting = list(self._waiting), deque()
+            for outer, _, _ in waiting:
+                outer.cancel()
+            for ref in list(self._running):
                 ray.cancel(ref, force=True)
-            elif not future.done():
-                future.exception()  # waits; the caller already has the outcome
-        self._running.clear()
+        else:
+            while True:  # wait for every task, those still waiting here included
+                with self._lock:
+                    pending = [f for f in list(self._running.values()) + [w[0] for w in self._waiting] if not f.done()]
+                if not pending:
+                    break
+                pending[0].exception()
+        with self._lock:
+            self._running.clear()
+            self._ray = None
         self._leave(ray)
-        self._ray = None
 
     def _leave(self, ray) -> None:
         if self._owns:
@@ -98,34 +113,49 @@ class RayBackend:
             self._owns = False
 
     def submit(self, function, *args) -> Future:
-        """function(*args) as a Ray task (function importable by the workers: a module's)."""
-        if getattr(self, "_ray", None) is None:
-            raise RuntimeError("the backend is not open: use it in a `with` block")
-        ref = self._remote.remote(self.initializer, self.initargs, function, *args)
-        inner = ref.future()
-        outer = Future()
-        self._running[ref] = outer
-        what = describe_task(function, args)
+        """function(*args) as a Ray task (function importable by the workers: a module's).
 
+        At most `parallel` tasks are on Ray at once, as a pool has at most its workers
+        busy: the others wait here, in submission order."""
+        if self._ray is None:
+            raise RuntimeError("the backend is not open: use it in a `with` block")
+        outer = Future()
+        with self._lock:
+            self._waiting.append((outer, function, args))
+        self._start_waiting()
+        return outer
+
+    def _start_waiting(self) -> None:
+        while True:
+            with self._lock:
+                if not self._waiting or len(self._running) >= self.parallel or self._ray is None:
+                    return
+                outer, function, args = self._waiting.popleft()
+                if outer.cancelled():
+                    continue
+                ref = self._remote.remote(self.initializer, self.initargs, function, *args)
+                self._running[ref] = outer
+            self._watch(ref, outer, describe_task(function, args))
+
+    def _watch(self, ref, outer: Future, what: str) -> None:
         def settle(done: Future) -> None:
-            self._running.pop(ref, None)
-            if outer.cancelled():
-                return
-            error = done.exception() if not done.cancelled() else None
-            if done.cancelled():
-                outer.cancel()
-            elif error is None:
-                outer.set_result(done.result())
-            else:
-                outer.set_exception(_unwrapped(error, what, self.config.retries))
+            with self._lock:
+                self._running.pop(ref, None)
+            if not outer.cancelled():
+                if done.cancelled():
+                    outer.cancel()
+                elif done.exception() is None:
+                    outer.set_result(done.result())
+                else:
+                    outer.set_exception(_unwrapped(done.exception(), what, self.config.retries))
+            self._start_waiting()
 
         def cancel(future: Future) -> None:
-            if future.cancelled() and ref in self._running:
+            if future.cancelled() and ref in self._running and self._ray is not None:
                 self._ray.cancel(ref, force=True)
 
         outer.add_done_callback(cancel)
-        inner.add_done_callback(settle)
-        return outer
+        ref.future().add_done_callback(settle)
 
     def channel(self, callback) -> Channel:
         """A progress channel to `callback`: a Ray queue actor that reserves no CPU."""

@@ -63,7 +63,7 @@ def evaluate_chunks(simulator, t: np.ndarray, q: np.ndarray, theta: np.ndarray, 
             todo = list(starts)
             running = {}
             while todo or running:
-                while todo and len(running) < 2 * backend.parallel:  # a chunk waiting for each worker
+                while todo and len(running) < backend.parallel:
                     s = todo.pop(0)
                     running[backend.submit(_evaluate_chunk, spec, obj, config, t[s:s + chunk_size],
                                            q[s:s + chunk_size], theta[s:s + chunk_size], stop_at_failure)] = s

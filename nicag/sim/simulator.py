@@ -69,7 +69,7 @@ class GraspSimulator:
             from nicag.sim.object_body import object_mesh
 
             self._contact = ContactEvaluator(self.hand, object_mesh(self.object))
-        grasp = Grasp(*(torch.as_tensor(np.asarray(x, dtype=np.float64)[None]) for x in (position, quat, theta)))
+        grasp = Grasp(*(torch.as_tensor(np.array(x, dtype=np.float64)[None]) for x in (position, quat, theta)))
         depth, volume = self._contact.overlap(grasp, pitch=self.config.overlap_pitch)
         return float(depth[0]), float(volume[0])
 
