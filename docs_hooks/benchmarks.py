@@ -6,8 +6,9 @@ with the marker line below; when the site is built, the marker is replaced by th
 written once, in the benchmarks folder, beside the scripts that measure them.
 
 Links in `benchmarks/README.md` are relative to the benchmarks folder; those into
-`../docs/` are rewritten to point inside the site. Any other relative link would point
-outside the site, and `mkdocs build --strict` says so.
+`../docs/` are rewritten to point inside the site, and its pictures (results under the
+benchmarks folder) are copied into the site under `benchmarks/`. Any other relative
+link would point outside the site, and `mkdocs build --strict` says so.
 """
 
 from __future__ import annotations
@@ -28,7 +29,24 @@ def benchmark_text(readme: Path = README) -> str:
     if lines and lines[0].startswith("# "):
         lines = lines[1:]
     body = "\n".join(lines).strip("\n") + "\n"
-    return re.sub(r"(\]\()\.\./docs/", r"\1", body)
+    body = re.sub(r"(\]\()\.\./docs/", r"\1", body)
+    for picture in pictures(readme):
+        body = body.replace(f"]({picture})", f"](benchmarks/{picture})")
+    return body
+
+
+def pictures(readme: Path = README) -> list[str]:
+    """The pictures benchmarks/README.md shows from inside the benchmarks folder."""
+    found = re.findall(r"!\[[^\]]*\]\(([^)\s:]+\.(?:png|jpg|jpeg|svg))\)", readme.read_text(encoding="utf-8"))
+    return sorted({p for p in found if not p.startswith("../")})
+
+
+def on_files(files, config):
+    from mkdocs.structure.files import File
+
+    for picture in pictures():
+        files.append(File.generated(config, f"benchmarks/{picture}", abs_src_path=str(README.parent / picture)))
+    return files
 
 
 def on_page_markdown(markdown: str, page, config, files) -> str:
