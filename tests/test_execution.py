@@ -14,7 +14,7 @@ import trimesh
 import execution_tasks as tasks
 from nicag.cli.main import main
 from nicag.errors import InputError, WorkerLostError
-from nicag.execution import ExecutionConfig, make_backend
+from nicag.execution import ExecutionConfig, available_config, make_backend
 
 HERE = Path(__file__).resolve().parent
 
@@ -89,6 +89,18 @@ def test_without_ray_the_ray_backend_says_how_to_install_it(monkeypatch, tmp_pat
     assert not out.exists()  # refused before anything is written
     assert main(["data", "make", "--hand", "dlr_hit2", "--out", str(out), "--address", "auto"]) == 1
     assert "--backend ray" in capsys.readouterr().err
+
+
+def test_a_cluster_address_that_does_not_answer_is_refused_before_anything_is_written(tmp_path, capsys):
+    pytest.importorskip("ray")
+    out = tmp_path / "data"
+    code = main(["data", "make", "--hand", "dlr_hit2", "--out", str(out), "--objects-limit", "1", "--grasps", "2",
+                 "--backend", "ray", "--address", "127.0.0.1:1", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and "127.0.0.1:1" in err and "Traceback" not in err
+    assert not out.exists()
+    with pytest.raises(InputError, match="HOST:PORT"):
+        available_config(ExecutionConfig(backend="ray", address="nowhere"))
 
 
 # ---- the same numbers from every backend ----------------------------------------------------------

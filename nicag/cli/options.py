@@ -16,7 +16,6 @@ def count(text: str) -> int:
     return value
 
 
-
 def cpus(text: str) -> float:
     """A positive number of CPUs (fractions allowed, as Ray takes them)."""
     try:

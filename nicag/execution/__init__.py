@@ -61,13 +61,14 @@ def execution_config(spec=None) -> ExecutionConfig:
 
 
 def available_config(spec=None) -> ExecutionConfig:
-    """execution_config(spec), after checking the backend can run here (Ray installed):
-    for commands to refuse before they write anything."""
+    """execution_config(spec), after checking the backend can run here (Ray installed, a
+    cluster address answering): for commands to refuse before they write anything."""
     config = execution_config(spec)
     if config.backend == "ray":
-        from nicag.execution.ray_cluster import import_ray
+        from nicag.execution.ray_cluster import check_reachable, import_ray
 
         import_ray()
+        check_reachable(config.address)
     return config
 
 

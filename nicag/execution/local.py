@@ -228,7 +228,8 @@ class LocalBackend:
                 try:
                     attempt.outer.set_exception(WorkerLostError(
                         f"a worker process died running {describe_task(attempt.function, attempt.args)} "
-                        f"({attempt.tries + attempt.requeued} times; killed, or out of memory?); "
+                        f"({attempt.tries + attempt.requeued} times; killed, out of memory, or started from a main "
+                        "module that worker processes cannot import, such as stdin?); "
                         "what was committed is kept: run again, or with fewer workers"))
                 except InvalidStateError:
                     pass

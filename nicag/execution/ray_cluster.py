@@ -26,6 +26,23 @@ def import_ray():
     return ray
 
 
+def check_reachable(address: str | None, timeout: float = 5.0) -> None:
+    """An InputError now when a HOST:PORT cluster address does not answer: ray.init would
+    wait minutes for it. ("auto" and None are left to Ray, which says at once.)"""
+    if address is None or address == "auto" or address.startswith("ray://"):
+        return
+    import socket
+
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise InputError(f"Ray cluster address {address!r}: expected 'auto' or HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise InputError(f"no Ray cluster answers at {address!r} ({exc.strerror or type(exc).__name__}); start one "
+                         f"with `ray start --head` there, or check the address") from None
+
+
 _initialized = False
 
 

@@ -33,12 +33,7 @@ def _object_key(obj) -> tuple:
 
 
 def _evaluate_chunk(hand_spec, obj, config, t, q, theta, stop_at_failure: bool):
-    from nicag.sim.protocol import quiet_mujoco
-
-    simulator = _simulator(hand_spec, obj, config)
-    with quiet_mujoco():
-        return [simulator._protocol.run(t[k], q[k], theta[k], simulator._overlap, stop_at_failure)
-                for k in range(len(t))]
+    return _simulator(hand_spec, obj, config).evaluate_arrays(t, q, theta, stop_at_failure=stop_at_failure)
 
 
 def evaluate_chunks(simulator, t: np.ndarray, q: np.ndarray, theta: np.ndarray, workers: int | None, execution=None,

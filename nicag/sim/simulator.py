@@ -91,6 +91,11 @@ class GraspSimulator:
 
             return evaluate_chunks(self, t, q, theta, workers, execution, chunk_size or DEFAULT_CHUNK, progress,
                                    stop_at_failure)
+        return self.evaluate_arrays(t, q, theta, progress, stop_at_failure)
+
+    def evaluate_arrays(self, t: np.ndarray, q: np.ndarray, theta: np.ndarray, progress: bool = False,
+                        stop_at_failure: bool = False) -> list[GraspResult]:
+        """evaluate() of grasps given as grasp_arrays' float64 arrays, here, one after another."""
         indices = range(len(t))
         if progress:
             from tqdm import tqdm
