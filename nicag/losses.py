@@ -77,17 +77,22 @@ def grasp_loss(
     predicted_rotation: torch.Tensor | None = None,
     prior_mu: torch.Tensor | None = None,
     prior_logvar: torch.Tensor | None = None,
+    surface_points: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> LossTerms:
     """Per-sample loss of predicted against target grasps (both (B,) batches).
 
     `predicted_rotation` (B, 3, 3), when the model has it, avoids a round trip through
     the quaternion. Without mu and logvar the KL term is zero; it is taken against
     N(prior_mu, exp(prior_logvar)) when those are given, else against N(0, I).
+    `surface_points`: the hand's surface points of (predicted, target) when the caller
+    has posed them already (one kinematics pass for several sets).
     """
     dtype = kinematics.dtype
     predicted, target = predicted.to(dtype=dtype), target.to(dtype=dtype)
-    v_pred = kinematics.surface_points(predicted)
-    v_true = kinematics.surface_points(target)
+    if surface_points is None:
+        v_pred, v_true = kinematics.surface_points(predicted), kinematics.surface_points(target)
+    else:
+        v_pred, v_true = surface_points
     vertices = weights.vertices * (v_pred - v_true).square().sum(-1).mean(-1)
     joints = weights.joints * (predicted.theta - target.theta).abs().mean(-1)
     translation = weights.translation * (predicted.t - target.t).square().sum(-1)

@@ -67,6 +67,19 @@ def test_bench_writes_matrices_tables_and_figures_and_skips_finished_cells(strea
     assert refused.returncode == 1 and "epochs" in refused.stderr and "Traceback" not in refused.stderr
 
 
+def test_iid_offline_is_one_joint_model_in_every_row_of_its_matrix(stream_data, tmp_path):
+    out = run_bench(stream_data, tmp_path / "bench", methods=["offline"], epochs=2, progress=False)
+    (result,) = out["cells"]
+    for test in ("plain", "rotated"):
+        R = result["R"][test]
+        assert R[0][0] == R[1][0] == R[2][0] and R[1][1] == R[2][1] and R[2][2] is not None
+        assert result["metrics"][test]["average_forgetting"] is None
+    assert result["epochs"][:2] == [0, 0] and result["epochs"][2] > 0  # trained once, when the stream ended
+    offline_row = [line for line in (tmp_path / "bench" / "table2.md").read_text().splitlines()
+                   if line.startswith("| IID-Offline")][0]
+    assert "n/a" in offline_row
+
+
 @pytest.mark.slow
 def test_a_killed_bench_resumes_and_ends_bit_identical(stream_data, tmp_path):
     args = ["bench", "--data", str(stream_data), "--methods", "ni-wl-rm-kd", "--buffers", "8", "--epochs", "4",

@@ -117,3 +117,53 @@ def test_ewc_and_si_state_survive_a_checkpoint(dlr):
         _nudge(copy_.model, 1e-3)
         _nudge(strategy.model, 1e-3)
         assert torch.equal(sum(copy_.extra_losses(batch).values()), sum(strategy.extra_losses(batch).values()))
+
+
+def test_one_call_replay_and_distillation_equals_separate_calls(dlr):
+    """NI-WL-RM-KD's minibatch (one model call for batch, replayed and distilled grasps)
+    gives the terms of the separate calls it replaced, from the same draws."""
+    from nicag.cl.replay import DISTILL, REPLAY
+    from nicag.data.samples import SampleSet
+
+    stream = tiny_stream(dlr, 2, 20)
+    strategy = make_strategy("ni-wl-rm-kd", tiny_model(dlr), SMALL_TRAIN, memory_size=12, seed=3)
+    strategy.train_phase(stream.phase(0))
+    strategy.previous = frozen_copy(strategy.model)
+    _nudge(strategy.previous, 0.01)
+    strategy.model.train()
+    batch = tiny_experiences(dlr, 2, 20)[1].samples("train").subset(torch.arange(8))
+    generator_state = strategy.generator.get_state()
+    torch.manual_seed(5)
+    fused = strategy.minibatch_losses(batch)
+    assert {"current", "replay", "kd_kl", "kd_vertices", "kd_joints"} <= set(fused)
+
+    strategy.generator.set_state(generator_state)
+    torch.manual_seed(5)
+    retrieved = strategy.retrieve(len(batch))
+    replayed = SampleSet.concat([s for use, s in retrieved if use == REPLAY])
+    distilled = SampleSet.concat([s for use, s in retrieved if use == DISTILL])
+    loss = strategy.batch_loss(SampleSet.concat([batch, replayed]))  # samples z as training does
+    separate = {"current": loss[:len(batch)].mean(),
+                "replay": strategy.params.lambda_replay * loss[len(batch):].mean(),
+                **distillation_loss(strategy.model, strategy.previous, strategy.kinematics, distilled,
+                                    strategy.kd_weights())}
+    for key, value in separate.items():
+        assert float(fused[key]) == pytest.approx(float(value), rel=1e-4, abs=1e-6), key
+
+
+def test_a_sample_mask_samples_those_rows_and_decodes_the_mean_of_the_rest(dlr):
+    model = tiny_model(dlr)
+    samples = tiny_experiences(dlr, 1, 20)[0].samples("train").subset(torch.arange(6))
+    args = (samples.points, samples.grasps)
+    mask = torch.tensor([True, True, True, False, False, False])
+    torch.manual_seed(1)
+    masked = model(*args, object_index=samples.object_index, sample=mask)
+    mean = model(*args, object_index=samples.object_index, sample=False)
+    torch.manual_seed(1)
+    first = samples.subset(torch.arange(3))
+    drawn = model(first.points, first.grasps, object_index=first.object_index, sample=True)
+    assert torch.allclose(masked.grasp.theta[3:], mean.grasp.theta[3:])
+    assert torch.allclose(masked.grasp.theta[:3], drawn.grasp.theta, atol=1e-6)
+    assert not torch.allclose(masked.grasp.theta[:3], mean.grasp.theta[:3])
+    with pytest.raises(InputError, match="sample mask"):
+        model(*args, object_index=samples.object_index, sample=torch.ones(4, dtype=torch.bool))

@@ -120,7 +120,21 @@ def test_every_strategy_reads_only_what_it_may_and_starts_from_the_previous_mode
                 assert position == phase, (name, phase, obj)
         for i in (1, 2):
             assert all(torch.equal(starts[i][k], ends[i - 1][k]) for k in ends[0]), name
-        assert any(not torch.equal(starts[0][k], ends[0][k]) for k in ends[0]), name
+        trained = 2 if strategy.learns_at_end else 0  # the joint model trains when the stream ends
+        assert any(not torch.equal(starts[trained][k], ends[trained][k]) for k in ends[0]), name
+
+
+@pytest.mark.parametrize("schedule, sizes", [("joint", [18]), ("cumulative", [6, 12, 18])])
+def test_iid_offline_trains_one_joint_model_or_one_per_growing_union(dlr, schedule, sizes):
+    seen = []
+    strategy = make_strategy("offline", tiny_model(dlr), SMALL_TRAIN, params={"schedule": schedule})
+    strategy.on("before_epoch", lambda s: seen.append((s.experience_index, len(s.training_samples()))))
+    strategy.train_stream(tiny_stream(dlr, count=3, m=10))
+    assert strategy.learns_at_end == (schedule == "joint")
+    assert sorted({size for _, size in seen}) == sizes
+    assert {index for index, _ in seen} == ({2} if schedule == "joint" else {0, 1, 2})
+    with pytest.raises(Exception, match="schedule"):
+        make_strategy("offline", tiny_model(dlr), SMALL_TRAIN, params={"schedule": "weekly"})
 
 
 def test_bad_strategy_inputs_are_named(dlr):

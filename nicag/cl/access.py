@@ -21,6 +21,11 @@ class StrategyView:
         return self._phase.index
 
     @property
+    def is_last(self) -> bool:
+        """Whether this is the stream's last experience."""
+        return self._phase.is_last
+
+    @property
     def name(self) -> str:
         """The current experience's object name."""
         return self._phase.name

@@ -123,6 +123,15 @@ def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset="quic
                 if j not in tests:
                     name = stream.order[j]
                     tests[j] = (samples, rotated(samples, name, cell.seed))
+            if strategy.learns_at_end:  # one model for the whole stream: every row is the final model's
+                if i == n - 1:
+                    for key, which in (("plain", 0), ("rotated", 1)):
+                        final = [mean_loss(model, kinematics, tests[j][which], config.weights) for j in range(n)]
+                        rows[key] = [final[:k + 1] for k in range(n)]
+                else:
+                    for key in rows:
+                        rows[key].append([None] * (i + 1))
+                return
             rows["plain"].append([mean_loss(model, kinematics, tests[j][0], config.weights) for j in range(i + 1)])
             rows["rotated"].append([mean_loss(model, kinematics, tests[j][1], config.weights) for j in range(i + 1)])
 
@@ -135,11 +144,16 @@ def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset="quic
 
         strategy.train_stream(stream, evaluate=evaluate, start=start, after_each=after_each)
         matrices = {k: _matrix(v, n) for k, v in rows.items()}
+        metrics = {k: summarize(np.array([[np.nan if x is None else x for x in r] for r in m]))
+                   for k, m in matrices.items()}
+        if strategy.learns_at_end:  # one model never learnt anything after its rows: no forgetting to measure
+            for m in metrics.values():
+                m.update(average_forgetting=None, forgetting_curve=[None] * n, experience_forgetting=[None] * n)
         result = {
             "cell": cell.to_dict(), "key": cell.key, "objects": stream.order,
             "R": matrices,
-            "metrics": {k: summarize(np.array([[np.nan if x is None else x for x in r] for r in m]))
-                        for k, m in matrices.items()},
+            "metrics": metrics,
+            "learns_at_end": strategy.learns_at_end,
             "table3": final_losses(model, kinematics, stream, config.weights, cell.seed),
             "train_grasps": sum(len(s) for s in stream.evaluation_sets("train", n - 1)),
             "params": dataclasses.asdict(strategy.params),

@@ -71,10 +71,25 @@ def frozen_copy(model):
 def distillation_loss(model, previous, kinematics, samples, weights: DistillationWeights) -> dict[str, torch.Tensor]:
     """The three terms of L_kd (scalars, weighted) of `samples` between `model` and `previous`."""
     out = model(samples.points, samples.grasps, object_index=samples.object_index, sample=False)
+    return distillation_terms(out, previous_outputs(previous, samples), kinematics, weights)
+
+
+def previous_outputs(previous, samples):
+    """The frozen previous model's outputs on `samples` (posterior means), without gradients."""
     with torch.no_grad():
-        old = previous(samples.points, samples.grasps, object_index=samples.object_index, sample=False)
+        return previous(samples.points, samples.grasps, object_index=samples.object_index, sample=False)
+
+
+def distillation_terms(out, old, kinematics, weights: DistillationWeights,
+                       surface_points: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+    """L_kd's three terms between the current model's outputs `out` (decoded from the
+    posterior mean) and the previous model's `old`, row for row. `surface_points`: the
+    hand's surface points of (out, old) when the caller has posed them already."""
     kl = kl_between(out.mu, out.logvar, old.mu, old.logvar).mean()
-    v_new, v_old = kinematics.surface_points(out.grasp), kinematics.surface_points(old.grasp)
+    if surface_points is None:
+        v_new, v_old = kinematics.surface_points(out.grasp), kinematics.surface_points(old.grasp)
+    else:
+        v_new, v_old = surface_points
     vertices = (v_new - v_old).square().sum(-1).mean(-1).mean()
     joints = (out.grasp.theta - old.grasp.theta).abs().mean(-1).mean()
     return {"kd_kl": weights.kl * kl, "kd_vertices": weights.vertices * vertices, "kd_joints": weights.joints * joints}

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
-from nicag.cl.distill import distillation_loss, distillation_weights, frozen_copy
+from nicag.cl.distill import distillation_weights, frozen_copy
 from nicag.cl.memory import MemoryBuffer
 from nicag.cl.template import Strategy
 from nicag.data.augment import Augmentation
@@ -67,45 +67,84 @@ class ReplayStrategy(Strategy):
         self.update_memory()
 
     def minibatch_losses(self, batch) -> dict[str, torch.Tensor]:
-        """Eq. 7 for one minibatch: the current batch and every replayed grasp in one model
-        call (each cloud encoded once), the distilled grasps in a second."""
+        """Eq. 7 for one minibatch: the current batch and every retrieved grasp in one model
+        call (each cloud encoded once); distilled grasps decode their posterior mean there
+        beside the sampled codes of the rest, and the previous model sees only those."""
         from nicag.data.samples import SampleSet
 
-        retrieved = self.retrieve(len(batch))
-        replayed = [s for use, s in retrieved if use == REPLAY]
-        distilled = [s for use, s in retrieved if use == DISTILL]
+        retrieved, union = self.retrieve_parts(len(batch))
+        uses = [use for use, _ in retrieved]
+        if DISTILL in uses and self.previous is not None:
+            return self._replay_and_distill(batch, retrieved, union)
+        replayed = [union.subset(rows) for use, rows in retrieved if use == REPLAY]
         together = SampleSet.concat([batch, *replayed]) if replayed else batch
         loss = self.batch_loss(together)
         out = {"current": loss[:len(batch)].mean()}
         if replayed:  # one mean over every replayed grasp: two replayed halves weigh as one ER batch
             out["replay"] = self.params.lambda_replay * loss[len(batch):].mean()
-        if distilled and self.previous is not None:
-            out.update(distillation_loss(self.model, self.previous, self.kinematics, SampleSet.concat(distilled),
-                                         self.kd_weights()))
         return out
+
+    def _replay_and_distill(self, batch, retrieved, union) -> dict[str, torch.Tensor]:
+        """Eq. 7 with distillation: one call of the current model over the batch and every
+        retrieved grasp, one of the previous model over the distilled ones, one kinematics
+        pass over every predicted hand and one over every reference hand."""
+        from nicag.cl.distill import distillation_terms, previous_outputs
+        from nicag.data.samples import SampleSet
+        from nicag.grasp import Grasp
+        from nicag.losses import grasp_loss
+
+        together = SampleSet.concat([batch, union])
+        n = len(batch)
+        replay_rows = [rows + n for use, rows in retrieved if use == REPLAY]
+        distill_rows = torch.cat([rows + n for use, rows in retrieved if use == DISTILL])
+        sampled = torch.ones(len(together), dtype=torch.bool)
+        sampled[distill_rows] = False
+        scored = torch.nonzero(sampled).flatten()  # the batch's rows, then the replayed ones
+        out = self.model(together.points, together.grasps, object_index=together.object_index, sample=sampled)
+        old = previous_outputs(self.previous, together.subset(distill_rows))
+        kinematics = self.kinematics
+        dtype = kinematics.dtype
+        predicted = out.grasp.to(dtype=dtype)
+        posed = kinematics.surface_points(predicted)
+        with torch.no_grad():
+            reference = kinematics.surface_points(Grasp.cat([together.grasps[scored], old.grasp]).to(dtype=dtype))
+        fit = out.rows(scored)
+        loss = grasp_loss(kinematics, fit.grasp, together.grasps[scored], fit.mu, fit.logvar, self.config.weights,
+                          fit.rotation, fit.prior_mu, fit.prior_logvar,
+                          surface_points=(posed[scored], reference[:len(scored)])).total
+        terms = {"current": loss[:n].mean()}
+        if replay_rows:
+            terms["replay"] = self.params.lambda_replay * loss[n:].mean()
+        terms.update(distillation_terms(out.rows(distill_rows), old, kinematics, self.kd_weights(),
+                                        surface_points=(posed[distill_rows], reference[len(scored):])))
+        return terms
 
     def retrieve(self, count: int) -> list[tuple[str, object]]:
         """(use, SampleSet) for each share of `retrieval()` that the buffer can fill, drawn
         at random, then augmented together (one draw per object cloud) when `augment` is set."""
-        from nicag.data.samples import SampleSet
+        retrieved, union = self.retrieve_parts(count)
+        return [(use, union.subset(rows)) for use, rows in retrieved]
 
+    def retrieve_parts(self, count: int) -> tuple[list[tuple[str, torch.Tensor]], object]:
+        """What `retrieve` draws, as one SampleSet (each object's cloud once) and (use, rows
+        of it) for each share."""
         if len(self.memory) == 0:
-            return []
+            return [], None
         picks = []
         for r in self.retrieval():
             index = self.memory.draw(max(1, int(round(r.share * count))), self.generator, r.part)
             if index is not None:
                 picks.append((r.use, index))
         if not picks:
-            return []
+            return [], None
         union = self.memory.samples(torch.cat([index for _, index in picks]))
         if self.params.augment:
             union = RETRIEVAL_AUGMENTATION(union, self.generator)
         out, start = [], 0
         for use, index in picks:
-            out.append((use, union.subset(torch.arange(start, start + len(index)))))
+            out.append((use, torch.arange(start, start + len(index))))
             start += len(index)
-        return out
+        return out, union
 
     def kd_weights(self):
         p = self.params

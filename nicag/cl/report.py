@@ -379,7 +379,7 @@ def plot_curves(results: Sequence[dict], folder: str | Path) -> list[Path]:
                 if buffer not in (0, b):
                     continue
                 curves = _curves(runs, key, test)
-                if curves.shape[1] == 0:
+                if curves.shape[1] == 0 or np.isnan(curves).all():  # e.g. the forgetting of a joint model
                     continue
                 x = np.arange(1, curves.shape[1] + 1)
                 with warnings.catch_warnings():

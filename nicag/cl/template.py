@@ -68,6 +68,13 @@ class Strategy:
     uses_memory = False
     trains_on_union = False
 
+    @property
+    def learns_at_end(self) -> bool:
+        """True for a strategy that trains one model when the stream ends, not per
+        experience (IID-Offline's joint model): its earlier phases train nothing, and every
+        row of its loss matrix is the final model's."""
+        return False
+
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         for attr in callback_like_names(cls):  # a misspelt callback fails when the class is made
@@ -207,7 +214,10 @@ class Strategy:
             self.view = StrategyView(phase, self.name, self.trains_on_union)
             self.experience_index = phase.index
             self._fire("before_experience")
-            self._fit(self.training_samples(), self.validation_samples())
+            if self.learns_at_end and not phase.is_last:
+                self.history = []
+            else:
+                self._fit(self.training_samples(), self.validation_samples())
             self._fire("after_experience")
         self.view = None
         return self.history

@@ -87,7 +87,8 @@ def run_bench_command(args) -> int:
 
     print(f"{len(out['cells'])} cells in {args.out}")
     for row in table2(out["cells"]):
+        forgetting = "n/a" if row["f_plain_mean"] is None else f"{row['f_plain_mean']:.3f}"
         print(f"  {row['name']:<12} buffer {row['buffer'] or '-':>5}  mAL {row['mal_plain_mean']:.3f}  "
-              f"F {row['f_plain_mean']:.3f}  ({row['runs']} runs)")
+              f"F {forgetting}  ({row['runs']} runs)")
     print("wrote " + ", ".join(sorted({p.rsplit('/', 1)[-1] for p in out["files"]})))
     return 0

@@ -146,6 +146,11 @@ class StreamPhase:
         return self._stream.order[self.index]
 
     @property
+    def is_last(self) -> bool:
+        """Whether this is the stream's last experience."""
+        return self.index == len(self._stream) - 1
+
+    @property
     def seen_names(self) -> list[str]:
         """Names of experiences 0..index."""
         self._check(None)

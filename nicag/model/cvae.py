@@ -33,6 +33,14 @@ class ModelOutput:
     prior_mu: torch.Tensor | None = None
     prior_logvar: torch.Tensor | None = None
 
+    def rows(self, index) -> "ModelOutput":
+        """The outputs of the rows at `index`."""
+        def pick(x):
+            return None if x is None else x[index]
+
+        return ModelOutput(self.grasp[index], self.rotation[index], self.mu[index], self.logvar[index],
+                           pick(self.prior_mu), pick(self.prior_logvar))
+
 
 def _gaussian(stats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(mu, logvar) from a network's (..., 2 * latent) output; logvar kept where exp is safe."""
@@ -158,14 +166,28 @@ class GraspCVAE(nn.Module):
         zeros = torch.zeros_like(z)
         return ModelOutput(grasp, rotation, zeros, zeros)
 
-    def forward(self, points, grasp: Grasp, object_index=None, sample: bool | None = None) -> ModelOutput:
+    def forward(self, points, grasp: Grasp, object_index=None, sample: bool | torch.Tensor | None = None) -> ModelOutput:
         """Encode (P, g), draw z (the mean unless sampling; sampling by default in training
         mode), and decode. With object_index, points holds one cloud per object (O, N, 3)
-        and object_index (B,) picks each grasp's cloud, so each cloud is encoded once."""
+        and object_index (B,) picks each grasp's cloud, so each cloud is encoded once.
+
+        sample may also be a (B,) bool mask: those rows draw z, the others decode the mean
+        (one call for sampled and distilled grasps). The noise of the k masked rows is one
+        draw of shape (k, latent): the same numbers, row for row, as sampling those rows alone.
+        """
         features, frames = self._condition(self._points(points), object_index)
         mu, logvar = self._posterior(features, frames, grasp)
         sample = self.training if sample is None else sample
-        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp() if sample else mu
+        if isinstance(sample, torch.Tensor):
+            if sample.shape != mu.shape[:1] or sample.dtype != torch.bool:
+                raise InputError(f"sample mask must be a bool tensor of shape ({len(mu)},), got "
+                                 f"{sample.dtype} {tuple(sample.shape)}")
+            rows = torch.nonzero(sample).flatten()
+            noise = torch.zeros_like(mu)
+            noise[rows] = torch.randn((len(rows), mu.shape[-1]), dtype=mu.dtype, device=mu.device)
+            z = mu + noise * (0.5 * logvar).exp()
+        else:
+            z = mu + torch.randn_like(mu) * (0.5 * logvar).exp() if sample else mu
         decoded, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)), frames)
         return ModelOutput(decoded, rotation, mu, logvar, *self._prior(features))
 
