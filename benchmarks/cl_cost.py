@@ -1,7 +1,7 @@
 """What the neuro-inspired algorithm costs beside the baselines, measured in one run:
 
 (a) one training step (forward, backward, Adam step) of a minibatch of 32 grasps of one
-    object, through the strategy template's own pieces (`batch_loss`, `extra_losses`):
+    object, through the strategy template's own code path (`minibatch_losses`):
     Fine-tune against NI-WL-RM-KD (its buffer filled: 480 grasps over 12 objects, half
     weakly half strongly learned; a previous model set, so the distillation term runs)
     and ER (the same 480 grasps, one part). Goal: the NI step at most 2x Fine-tune's.

@@ -120,3 +120,25 @@ def test_bench_input_errors_are_one_line(stream_data, tmp_path):
     assert wrong_param.returncode == 1 and "lambda_replayy" in wrong_param.stderr
     missing = run("bench", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "d"), "--quiet")
     assert missing.returncode == 1 and "nowhere" in missing.stderr
+
+
+def test_simulated_cells_give_the_same_verdicts_in_worker_processes(stream_data, tmp_path):
+    import shutil
+
+    from nicag.cl.simulate import simulate_cells
+    from nicag.data.storage import open_dataset
+
+    out = tmp_path / "serial"
+    cells = run_bench(stream_data, out, methods=["finetune", "er"], buffers=[8], epochs=1, progress=False)["cells"]
+    shutil.copytree(out, tmp_path / "parallel")
+    dataset = open_dataset(stream_data)
+    serial = simulate_cells(dataset, out, cells, unseen=1, n=2, progress=False)
+    parallel = simulate_cells(dataset, tmp_path / "parallel", cells, unseen=1, n=2, progress=False,
+                              data_dir=stream_data, workers=2)
+    assert [r["simulation"] for r in serial] == [r["simulation"] for r in parallel]
+    for result in parallel:
+        assert len(result["simulation"]["per_object"]) == 3 + 1  # the stream's objects and one unseen one
+        stored = json.loads((tmp_path / "parallel" / "cells" / result["key"] / "result.json").read_text())
+        assert stored["simulation"] == result["simulation"]
+    again = simulate_cells(dataset, tmp_path / "parallel", parallel, unseen=1, n=2, progress=False)
+    assert again == parallel  # nothing left to simulate

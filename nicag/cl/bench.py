@@ -151,7 +151,8 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
         if simulate:
             from nicag.cl.simulate import simulate_cells
 
-            results = simulate_cells(dataset, out, results, base.unseen, base.grasps_per_object, progress)
+            results = simulate_cells(dataset, out, results, base.unseen, base.grasps_per_object, progress,
+                                     data_dir=Path(data_dir), workers=workers, execution=execution)
         from nicag.cl.report import write_report
 
         files = write_report(results, out)

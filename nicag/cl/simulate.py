@@ -35,21 +35,62 @@ def simulate_model(model, objects_seen, objects_unseen, n: int, seed: int = 0) -
     return out
 
 
-def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int, progress: bool) -> list[dict]:
-    """Add "simulation" to every cell result that lacks it (kept in the cell's folder)."""
+def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int, progress: bool, data_dir=None,
+                   workers: int = 1, execution=None) -> list[dict]:
+    """Add "simulation" to every cell result that lacks it (kept in the cell's folder).
+    With `data_dir` and workers > 1 (or Ray), one task per cell on the execution backend."""
     from tqdm.auto import tqdm
-
-    from nicag.io import write_text_atomic
-    from nicag.model import load_checkpoint
 
     todo = [r for r in results if "simulation" not in r]
     if not todo:
         return results
+    bar = tqdm(total=len(todo), desc="simulate", unit="model", disable=not progress, dynamic_ncols=True)
+    try:
+        local = execution is None or getattr(execution, "backend", execution) == "local"
+        if data_dir is None or (local and (workers <= 1 or len(todo) <= 1)):
+            seen = [dataset.experience(name).object() for name in dataset.order]
+            others = unseen_objects(unseen)
+            for result in todo:
+                _simulate_cell(seen, others, out / "cells" / result["key"], result, n)
+                bar.update(1)
+        else:
+            _simulate_parallel(data_dir, out, todo, unseen, n, workers, execution, bar)
+    finally:
+        bar.close()
+    return [json.loads((out / "cells" / r["key"] / "result.json").read_text()) for r in results]
+
+
+def _simulate_cell(seen, others, folder: Path, result: dict, n: int) -> dict:
+    """Simulate the cell's final model; its result.json gains "simulation" (`result` is not changed)."""
+    from nicag.io import write_text_atomic
+    from nicag.model import load_checkpoint
+
+    model = load_checkpoint(folder / "model.pt")
+    result = dict(result, simulation=simulate_model(model, seen, others, n, seed=result["cell"]["seed"]))
+    write_text_atomic(folder / "result.json", json.dumps(result, indent=1))
+    return result["simulation"]
+
+
+def _simulate_task(data_dir: str, out: str, key: str, unseen: int, n: int) -> str:
+    from nicag.data.storage import open_dataset
+
+    dataset = open_dataset(data_dir)
+    folder = Path(out) / "cells" / key
+    result = json.loads((folder / "result.json").read_text())
     seen = [dataset.experience(name).object() for name in dataset.order]
-    others = unseen_objects(unseen)
-    for result in tqdm(todo, desc="simulate", unit="model", disable=not progress, dynamic_ncols=True):
-        folder = out / "cells" / result["key"]
-        model = load_checkpoint(folder / "model.pt")
-        result["simulation"] = simulate_model(model, seen, others, n, seed=result["cell"]["seed"])
-        write_text_atomic(folder / "result.json", json.dumps(result, indent=1))
-    return results
+    _simulate_cell(seen, unseen_objects(unseen), folder, result, n)
+    return key
+
+
+def _simulate_parallel(data_dir, out: Path, todo: list[dict], unseen: int, n: int, workers, execution, bar) -> None:
+    from concurrent.futures import as_completed
+
+    from nicag.execution import make_backend, set_single_thread
+
+    workers = None if workers is None else min(workers, len(todo))
+    data, folder = str(Path(data_dir).resolve()), str(Path(out).resolve())  # absolute: Ray workers start elsewhere
+    with make_backend(execution, workers, initializer=set_single_thread) as backend:
+        futures = [backend.submit(_simulate_task, data, folder, r["key"], unseen, n) for r in todo]
+        for future in as_completed(futures):
+            bar.set_postfix_str(f"{future.result()} simulated")
+            bar.update(1)
