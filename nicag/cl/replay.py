@@ -73,8 +73,7 @@ class ReplayStrategy(Strategy):
         from nicag.data.samples import SampleSet
 
         retrieved, union = self.retrieve_parts(len(batch))
-        uses = [use for use, _ in retrieved]
-        if DISTILL in uses and self.previous is not None:
+        if self.previous is not None and any(use == DISTILL for use, _ in retrieved):
             return self._replay_and_distill(batch, retrieved, union)
         replayed = [union.subset(rows) for use, rows in retrieved if use == REPLAY]
         together = SampleSet.concat([batch, *replayed]) if replayed else batch
@@ -104,8 +103,7 @@ class ReplayStrategy(Strategy):
         old = previous_outputs(self.previous, together.subset(distill_rows))
         kinematics = self.kinematics
         dtype = kinematics.dtype
-        predicted = out.grasp.to(dtype=dtype)
-        posed = kinematics.surface_points(predicted)
+        posed = kinematics.surface_points(out.grasp.to(dtype=dtype))
         with torch.no_grad():
             reference = kinematics.surface_points(Grasp.cat([together.grasps[scored], old.grasp]).to(dtype=dtype))
         fit = out.rows(scored)
