@@ -119,19 +119,19 @@ def test_ewc_and_si_state_survive_a_checkpoint(dlr):
         assert torch.equal(sum(copy_.extra_losses(batch).values()), sum(strategy.extra_losses(batch).values()))
 
 
-def test_one_call_replay_and_distillation_equals_separate_calls(dlr):
+def test_one_call_replay_and_distillation_equals_separate_calls(hand):
     """NI-WL-RM-KD's minibatch (one model call for batch, replayed and distilled grasps)
-    gives the terms of the separate calls it replaced, from the same draws."""
+    gives the terms of the separate calls it replaced, from the same draws, on every hand."""
     from nicag.cl.replay import DISTILL, REPLAY
     from nicag.data.samples import SampleSet
 
-    stream = tiny_stream(dlr, 2, 20)
-    strategy = make_strategy("ni-wl-rm-kd", tiny_model(dlr), SMALL_TRAIN, memory_size=12, seed=3)
+    stream = tiny_stream(hand, 2, 20)
+    strategy = make_strategy("ni-wl-rm-kd", tiny_model(hand), SMALL_TRAIN, memory_size=12, seed=3)
     strategy.train_phase(stream.phase(0))
     strategy.previous = frozen_copy(strategy.model)
     _nudge(strategy.previous, 0.01)
     strategy.model.train()
-    batch = tiny_experiences(dlr, 2, 20)[1].samples("train").subset(torch.arange(8))
+    batch = tiny_experiences(hand, 2, 20)[1].samples("train").subset(torch.arange(8))
     generator_state = strategy.generator.get_state()
     torch.manual_seed(5)
     fused = strategy.minibatch_losses(batch)
