@@ -1,8 +1,8 @@
 """IID-Offline: the upper bound, the one strategy that declares it reads earlier data.
 
 schedule "joint" (the default): one model trained on the shuffled union of every
-experience when the stream ends (the paper's "one model trained on the shuffled union of
-all experiences"); the phases before train nothing, and every row of its loss matrix is
+experience when the stream ends, the upper bound of the comparison; the phases before
+train nothing, and every row of its loss matrix is
 that model's, so its forgetting is not defined. schedule "cumulative": at phase i it
 trains on the shuffled union of experiences 0..i from the model of phase i-1, an upper
 bound at every point of the stream, at about T / 2 times the joint model's cost.

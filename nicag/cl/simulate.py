@@ -46,8 +46,10 @@ def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int,
         return results
     bar = tqdm(total=len(todo), desc="simulate", unit="model", disable=not progress, dynamic_ncols=True)
     try:
-        local = execution is None or getattr(execution, "backend", execution) == "local"
-        if data_dir is None or (local and (workers <= 1 or len(todo) <= 1)):
+        from nicag.execution import execution_config
+
+        local = execution_config(execution).backend == "local"
+        if data_dir is None or (local and ((workers or 1) <= 1 or len(todo) <= 1)):
             seen = [dataset.experience(name).object() for name in dataset.order]
             others = unseen_objects(unseen)
             for result in todo:
@@ -60,7 +62,7 @@ def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int,
     return [json.loads((out / "cells" / r["key"] / "result.json").read_text()) for r in results]
 
 
-def _simulate_cell(seen, others, folder: Path, result: dict, n: int) -> dict:
+def _simulate_cell(seen, others, folder: Path, result: dict, n: int) -> None:
     """Simulate the cell's final model; its result.json gains "simulation" (`result` is not changed)."""
     from nicag.io import write_text_atomic
     from nicag.model import load_checkpoint
@@ -68,7 +70,6 @@ def _simulate_cell(seen, others, folder: Path, result: dict, n: int) -> dict:
     model = load_checkpoint(folder / "model.pt")
     result = dict(result, simulation=simulate_model(model, seen, others, n, seed=result["cell"]["seed"]))
     write_text_atomic(folder / "result.json", json.dumps(result, indent=1))
-    return result["simulation"]
 
 
 def _simulate_task(data_dir: str, out: str, key: str, unseen: int, n: int) -> str:
