@@ -1,5 +1,10 @@
-"""IID-Offline: one model trained on the shuffled union of every experience of a dataset,
-the upper bound of every continual strategy. A run folder holds everything it made."""
+"""`nicag train`: IID-Offline on a dataset folder, as a resumable run folder.
+
+The method is the `offline` strategy (nicag_plugins.offline, its joint schedule): one
+model trained on the shuffled union of every experience, the upper bound of every
+continual strategy, through the template's loop (nicag.train.fit) as in `nicag bench`.
+This module adds the job around it: the run folder, a per-epoch resume file, the log,
+the curves and the test losses."""
 
 from __future__ import annotations
 
@@ -63,10 +68,11 @@ def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quic
 
 
 def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progress: bool, say) -> dict:
+    from nicag.cl.template import LoopOptions, make_strategy
     from nicag.data.errors import DatasetError
     from nicag.model import GraspCVAE, make_model_config, save_checkpoint
     from nicag.plotting import plot_training_curves
-    from nicag.train import evaluate_loss, stalled, train_model
+    from nicag.train import evaluate_loss, stalled
 
     summary_path = run / "summary.json"
     hand = dataset.hand()
@@ -76,9 +82,13 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     if len(train) == 0:
         raise DatasetError(f"{data_dir}: the dataset has no training grasps")
     state = run / "state.pt"
-    history = train_model(model, train, val, config, log_path=run / "log.jsonl", progress=progress,
-                          description="IID-Offline", resume_path=state, report=say)
-    kin = hand.kinematics(dtype=torch.float32)
+    strategy = make_strategy("offline", model, config, params={"schedule": "joint"}, seed=seed)
+    strategy.loop_options = LoopOptions(log_path=run / "log.jsonl", progress=progress, description="IID-Offline",
+                                        resume_path=state, report=say)
+    torch.manual_seed(seed)  # the VAE's sampling noise starts from the seed, after the weights are drawn
+    strategy.train_stream(dataset.stream())
+    history = strategy.history
+    kin = strategy.kinematics
     per_object = {}
     for name in dataset.order:
         test = dataset.experience(name).samples("test")

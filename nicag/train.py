@@ -1,7 +1,9 @@
 """Supervised training of the grasp model: minibatches, Adam, the paper's schedule.
 
-IID-Offline, the upper bound of every continual strategy, is this loop on the shuffled
-union of all experiences.
+`fit` is the toolkit's one training loop: `train_model` runs it on a SampleSet, and every
+continual strategy (nicag.cl.template) runs it on each experience with its own loss terms
+and callbacks as `LoopHooks`. IID-Offline, the upper bound, is the `offline` strategy:
+this loop on the shuffled union of all experiences.
 """
 
 from __future__ import annotations
@@ -102,31 +104,72 @@ def _load_state(path: Path) -> dict:
         raise CheckpointError(f"{exc}; delete it to start over") from None
 
 
+class LoopHooks:
+    """Where a caller of `fit` acts: the loss terms of each minibatch, and points before
+    and after each epoch and step. The defaults train on the batch's mean grasp loss."""
+
+    def minibatch_losses(self, model, kinematics, batch, weights) -> dict[str, torch.Tensor]:
+        """The named terms (scalars) whose sum one step minimises; "current" is the grasp
+        loss of the training batch itself (the epoch record's `train_loss`)."""
+        loss = model_loss(model, kinematics, batch.points, batch.grasps, batch.object_index, weights)
+        return {"current": loss.total.mean()}
+
+    def before_epoch(self, epoch: int) -> None: pass
+    def before_minibatch(self, batch) -> None: pass
+    def before_backward(self, losses: dict) -> None: pass
+    def after_update(self) -> None: pass
+    def after_minibatch(self) -> None: pass
+    def after_epoch(self, record: dict) -> None: pass
+
+
 def train_model(model, train: SampleSet, val: SampleSet | None = None, config: TrainConfig | None = None,
                 log_path: str | Path | None = None, progress: bool = True, description: str = "train",
                 resume_path: str | Path | None = None, report=None) -> list[dict]:
     """Train in place; return one record per epoch (also appended to `log_path` as JSON lines).
 
-    The best weights by validation loss (training loss without a validation set) are
-    restored at the end; with `config.weight_average`, those are the averaged weights.
-    With `resume_path`, the whole training state is written there after every epoch, and
-    a run that finds it continues from it: a killed run loses at most the epoch it was in,
-    and `log_path` is cut back to the epochs the state holds. `report` (a callable) is told
-    where a run resumes.
+    The batches and the VAE's sampling noise come from `config.seed`; the rest is `fit`'s.
+    """
+    config = config or TrainConfig()
+    generator = torch.Generator().manual_seed(config.seed)
+    torch.manual_seed(config.seed)
+    return fit(model, train, val, config, generator=generator, log_path=log_path, progress=progress,
+               description=description, resume_path=resume_path, report=report)
+
+
+def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConfig | None = None, *,
+        generator: torch.Generator, hooks: LoopHooks | None = None, kinematics=None, history: list | None = None,
+        log_path: str | Path | None = None, progress: bool = False, description: str = "train",
+        resume_path: str | Path | None = None, report=None) -> list[dict]:
+    """The one training loop (`train_model` and every continual strategy run it): Adam at
+    `config.lr`, the rate times `config.lr_factor` on a plateau of the validation loss, at
+    most `config.epochs` epochs of minibatches drawn by `generator`, an early stop, and
+    the weights of the best validation epoch (the training loss's without a validation
+    set) restored at the end; with `config.weight_average`, those are the averaged weights.
+    `config.augmentation` is applied to every training batch.
+
+    `hooks` (a LoopHooks) gives each minibatch's loss terms and is called around every
+    epoch and step. Each epoch appends one record to `history` (a list, filled in place;
+    a new one by default): `epoch`, `train_loss` (the per-grasp mean of the "current"
+    term), `train_<term>` for every other term, `lr`, `val_total` and each `val_` term,
+    `seconds`. With `resume_path`, the whole training state is written there after every
+    epoch, and a run that finds it continues from it: a killed run loses at most the epoch
+    it was in, and `log_path` is cut back to the epochs the state holds. `report` (a
+    callable) is told where a run resumes.
     """
     from tqdm.auto import tqdm
 
     config = config or TrainConfig()
+    hooks = hooks or LoopHooks()
     if len(train) == 0:
         raise InputError("cannot train on an empty sample set")
-    kinematics = model.hand.kinematics(dtype=torch.float32)
-    generator = torch.Generator().manual_seed(config.seed)
-    torch.manual_seed(config.seed)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    kinematics = kinematics or model.hand.kinematics(dtype=torch.float32)
+    # foreach: one batched update over all tensors (the same numbers, a third of a small model's step on a CPU)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, foreach=True)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
     average = WeightAverage(model, config.weight_average) if config.weight_average is not None else None
-    best, best_state, stale, history, first = math.inf, None, 0, [], 0
+    history = [] if history is None else history
+    best, best_state, stale = math.inf, None, 0
     resume_path = Path(resume_path) if resume_path else None
     if resume_path is not None and resume_path.exists():
         state = _load_state(resume_path)
@@ -135,18 +178,19 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
         scheduler.load_state_dict(state["scheduler"])
         generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])  # the VAE's sampling noise
-        best, best_state, stale, history = state["best"], state["best_state"], state["stale"], state["history"]
+        best, best_state, stale = state["best"], state["best_state"], state["stale"]
+        history[:] = state["history"]
         if average is not None and state.get("weight_average") is not None:
             average.load_state_dict(state["weight_average"])
-        first = len(history)
         if report is not None:
-            more = first < config.epochs and stale < config.early_stop_patience
-            report(f"{resume_path.parent}: resuming at epoch {first + 1} of {config.epochs}" if more else
-                   f"{resume_path.parent}: resuming after its last epoch ({first}), to finish the run")
+            more = len(history) < config.epochs and stale < config.early_stop_patience
+            report(f"{resume_path.parent}: resuming at epoch {len(history) + 1} of {config.epochs}" if more else
+                   f"{resume_path.parent}: resuming after its last epoch ({len(history)}), to finish the run")
         if log_path:  # an epoch logged after the last saved state is run again: log it once
             from nicag.io import write_text_atomic
 
             write_text_atomic(log_path, "".join(json.dumps(r) + "\n" for r in history))
+    first = len(history)
     log = open(log_path, "a") if log_path else None
     bar = tqdm(range(first, config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True,
                initial=first, total=config.epochs)
@@ -154,21 +198,29 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
         for epoch in bar:
             if stale >= config.early_stop_patience:
                 break
+            hooks.before_epoch(epoch)
             model.train()
-            start, total, seen = time.perf_counter(), 0.0, 0
+            start, totals, seen = time.perf_counter(), {}, 0
             for batch in train.batches(config.batch_size, generator):
                 if config.augmentation is not None:
                     batch = config.augmentation(batch, generator)
-                loss = model_loss(model, kinematics, batch.points, batch.grasps, batch.object_index, config.weights)
+                hooks.before_minibatch(batch)
+                losses = hooks.minibatch_losses(model, kinematics, batch, config.weights)
+                hooks.before_backward(losses)
                 optimizer.zero_grad(set_to_none=True)
-                loss.total.mean().backward()
+                sum(losses.values()).backward()
                 optimizer.step()
                 if average is not None:
                     average.update(model)
-                total += float(loss.total.detach().sum())
+                hooks.after_update()
+                hooks.after_minibatch()
+                for key, value in losses.items():  # per grasp: a short last batch weighs what it holds
+                    totals[key] = totals.get(key, 0.0) + float(value.detach()) * len(batch)
                 seen += len(batch)
-            record = {"epoch": epoch + 1, "train_loss": total / seen, "lr": optimizer.param_groups[0]["lr"]}
-            monitored = record["train_loss"]
+            record = {"epoch": epoch + 1,
+                      **{("train_loss" if k == "current" else f"train_{k}"): v / seen for k, v in totals.items()},
+                      "lr": optimizer.param_groups[0]["lr"]}
+            monitored = record.get("train_loss", math.inf)
             if val is not None and len(val):
                 with average.applied(model) if average is not None else nullcontext():
                     terms = evaluate_loss(model, kinematics, val, config.weights)
@@ -192,6 +244,7 @@ def train_model(model, train: SampleSet, val: SampleSet | None = None, config: T
                             torch_rng=torch.get_rng_state(), best=best,
                             best_state=best_state, stale=stale, history=history,
                             weight_average=average.state_dict() if average is not None else None)
+            hooks.after_epoch(record)
     finally:
         if log:
             log.close()

@@ -150,3 +150,24 @@ def test_bad_strategy_inputs_are_named(dlr):
             plugins.load("strategies", "not-a-strategy")
     finally:
         plugins.unregister("strategies", "not-a-strategy")
+
+
+def test_one_loop_records_every_term_and_a_per_epoch_resume_is_for_one_training_only(dlr, tmp_path):
+    from nicag.cl.template import LoopOptions
+
+    stream = tiny_stream(dlr, count=2, m=10)
+    strategy = make_strategy("ewc", tiny_model(dlr), SMALL_TRAIN)
+    strategy.train_stream(stream)
+    record = strategy.history[-1]  # nicag.train.fit's record, the strategy's terms beside the batch's own
+    assert {"epoch", "train_loss", "train_ewc", "lr", "val_total", "val_kl", "seconds"} <= set(record)
+    assert record["train_ewc"] > 0
+    continual = make_strategy("finetune", tiny_model(dlr), SMALL_TRAIN)
+    continual.loop_options = LoopOptions(resume_path=tmp_path / "state.pt")
+    with pytest.raises(Exception, match="learns at every experience"):
+        continual.train_phase(stream.phase(0))
+    assert not (tmp_path / "state.pt").exists()
+    joint = make_strategy("offline", tiny_model(dlr), SMALL_TRAIN)
+    joint.loop_options = LoopOptions(resume_path=tmp_path / "state.pt", log_path=tmp_path / "log.jsonl")
+    joint.train_stream(stream)
+    assert (tmp_path / "state.pt").is_file()
+    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == len(joint.history) > 0

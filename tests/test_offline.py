@@ -54,3 +54,29 @@ def test_train_cli_writes_a_run_and_is_idempotent(dlr, tmp_path):
 def test_train_cli_refuses_a_missing_dataset(tmp_path):
     bad = run("train", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "run"))
     assert bad.returncode == 1 and "nothing" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_train_offline_is_the_offline_strategy_and_trains_what_train_model_trains(dlr, tmp_path):
+    """`nicag train` runs the `offline` strategy through the template's loop; with the same
+    seed it gives, bit for bit, the model of `train_model` on the dataset's union."""
+    import dataclasses
+
+    from nicag.data.storage import open_dataset
+    from nicag.model import GraspCVAE, make_model_config
+    from nicag.offline import train_offline, union_samples
+    from nicag.train import TRAIN_PRESETS, train_model
+
+    data = small_dataset(dlr, tmp_path / "data")
+    summary = train_offline(data, tmp_path / "run", epochs=3, seed=4, progress=False)
+    dataset = open_dataset(data)
+    config = dataclasses.replace(TRAIN_PRESETS["quick"], epochs=3, seed=4)
+    torch.manual_seed(4)
+    model = GraspCVAE(dlr, make_model_config("quick", num_points=256))
+    history = train_model(model, union_samples(dataset, "train"), union_samples(dataset, "val"), config,
+                          progress=False)
+    trained = load_checkpoint(tmp_path / "run")
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in trained.state_dict().items())
+    logged = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert [r["val_total"] for r in logged] == [r["val_total"] for r in history]
+    assert [r["train_loss"] for r in logged] == [r["train_loss"] for r in history]
+    assert summary["epochs_run"] == 3

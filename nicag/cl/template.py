@@ -5,12 +5,12 @@ A strategy is a small subclass. Its algorithm lives in short modules beside this
 loss terms through `extra_losses`. Everything else is the same for every strategy:
 
 - each experience starts from the model the previous one ended with;
-- training on an experience follows the model's own loop (nicag.train.train_model, without
-  its augmentation and weight averaging, which no strategy uses): Adam at `config.lr`,
-  the rate divided by 10 on a plateau of the validation loss, at most `config.epochs`
-  epochs of minibatches of `config.batch_size` from the current experience, early stop,
-  and the weights of the best validation epoch kept. Validation is the current
-  experience's val split (for a strategy that trains on the union: the union's);
+- training on an experience is the model's own loop, `nicag.train.fit` (the one
+  `train_model` runs), with the strategy's loss terms and callbacks as its hooks: Adam at
+  `config.lr`, the rate divided by 10 on a plateau of the validation loss, at most
+  `config.epochs` epochs of minibatches of `config.batch_size` from the current
+  experience, early stop, and the weights of the best validation epoch kept. Validation
+  is the current experience's val split (for a strategy that trains on the union: the union's);
 - the optimizer and its schedule are made afresh for every experience, for every strategy
   (so the learning rate starts at `config.lr` again on each new object);
 - the strategy sees experience i's train and val splits and its own buffer, nothing else
@@ -19,9 +19,7 @@ loss terms through `extra_losses`. Everything else is the same for every strateg
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import math
 from typing import Any, Callable
 
 import torch
@@ -30,7 +28,7 @@ from nicag.cl.access import StrategyView
 from nicag.cl.callbacks import CALLBACKS, CallbackError, callback_like_names, check_callback_name
 from nicag.errors import InputError
 from nicag.losses import model_loss
-from nicag.train import TrainConfig, evaluate_loss
+from nicag.train import LoopHooks, TrainConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +102,7 @@ class Strategy:
         self.losses: dict[str, torch.Tensor] = {}
         self.history: list[dict] = []  # one record per epoch of the current experience
         self.fired: list[str] | None = None  # set to [] to record every callback fired (tests)
+        self.loop_options: LoopOptions | None = None  # a log, a progress bar, a resume file (LoopOptions)
 
     # ---- callbacks ----------------------------------------------------------------------------
     def add_plugin(self, plugin) -> None:
@@ -223,53 +222,68 @@ class Strategy:
         return self.history
 
     def _fit(self, train, val) -> list[dict]:
-        config, model = self.config, self.model
+        from nicag.train import fit
+
         if len(train) == 0:
             raise InputError(f"experience {self.view.name!r} has no training grasps")
-        # foreach: one fused update over all tensors, a third of a small model's step on a CPU
-        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, foreach=True)
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, factor=config.lr_factor, patience=config.plateau_patience, min_lr=config.min_lr)
-        best, best_state, stale = math.inf, None, 0
-        history = self.history = []  # filled as the epochs end
-        for epoch in range(config.epochs):
-            if stale >= config.early_stop_patience:
-                break
-            self.epoch = epoch
-            self._fire("before_epoch")
-            model.train()
-            totals: dict[str, float] = {}
-            steps = 0
-            for batch in train.batches(config.batch_size, self.generator):
-                self.batch = batch
-                self._fire("before_minibatch")
-                losses = self.losses = self.minibatch_losses(batch)
-                self._fire("before_backward")
-                optimizer.zero_grad(set_to_none=True)
-                sum(losses.values()).backward()
-                optimizer.step()
-                self._fire("after_update")
-                self._fire("after_minibatch")
-                for key, value in losses.items():
-                    totals[key] = totals.get(key, 0.0) + float(value.detach())
-                steps += 1
-            record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"],
-                      **{f"train_{k}": v / steps for k, v in totals.items()}}
-            monitored = record["train_current"]
-            if len(val):
-                monitored = float(evaluate_loss(model, self.kinematics, val, config.weights).total.mean())
-                record["val_loss"] = monitored
-            scheduler.step(monitored)
-            history.append(record)
-            if monitored < best - 1e-9:
-                best, best_state, stale = monitored, copy.deepcopy(model.state_dict()), 0
-            else:
-                stale += 1
-            self._fire("after_epoch")
-        if best_state is not None:
-            model.load_state_dict(best_state)
-        self.batch, self.losses = None, {}
-        return history
+        self.history = []  # filled as the epochs end
+        options = self.loop_options or LoopOptions()
+        if options.resume_path is not None and not self.learns_at_end:
+            raise InputError(f"strategy {self.name!r} learns at every experience: a per-epoch resume file holds one "
+                             f"training only, so it is for a strategy that trains once at the end (IID-Offline's joint "
+                             f"schedule); continual strategies resume between experiences (nicag bench)")
+        try:
+            return fit(self.model, train, val, self.config, generator=self.generator, hooks=_StrategyHooks(self),
+                       kinematics=self.kinematics, history=self.history, log_path=options.log_path,
+                       progress=options.progress, description=options.description or self.name,
+                       resume_path=options.resume_path, report=options.report)
+        finally:
+            self.batch, self.losses = None, {}
+
+
+@dataclasses.dataclass
+class LoopOptions:
+    """How the template runs `nicag.train.fit` on each experience: a JSON-lines log, a
+    progress bar (and its label), and a per-epoch resume file. The resume file holds one
+    training only, so it is for a strategy that trains once at the end of the stream
+    (`learns_at_end`); continual strategies resume at experience boundaries (bench cells)."""
+
+    log_path: Any = None
+    progress: bool = False
+    description: str | None = None
+    resume_path: Any = None
+    report: Callable[[str], None] | None = None
+
+
+class _StrategyHooks(LoopHooks):
+    """The loop's hooks as the strategy's callbacks and terms."""
+
+    def __init__(self, strategy: Strategy):
+        self.strategy = strategy
+
+    def minibatch_losses(self, model, kinematics, batch, weights):
+        self.strategy.losses = self.strategy.minibatch_losses(batch)
+        return self.strategy.losses
+
+    def before_epoch(self, epoch):
+        self.strategy.epoch = epoch
+        self.strategy._fire("before_epoch")
+
+    def before_minibatch(self, batch):
+        self.strategy.batch = batch
+        self.strategy._fire("before_minibatch")
+
+    def before_backward(self, losses):
+        self.strategy._fire("before_backward")
+
+    def after_update(self):
+        self.strategy._fire("after_update")
+
+    def after_minibatch(self):
+        self.strategy._fire("after_minibatch")
+
+    def after_epoch(self, record):
+        self.strategy._fire("after_epoch")
 
 
 def make_strategy(name: str, model, config: TrainConfig | None = None, params=None, memory_size: int = 0,

@@ -486,7 +486,7 @@ class ClosedLoop:
         state["records"].append({
             "experience": k, "key": key, "object": item["object"], "round": item["round"],
             "train_seconds": round(seconds, 3), "epochs": epochs,
-            "best_val_loss": min((h["val_loss"] for h in strategy.history if "val_loss" in h), default=None),
+            "best_val_loss": min((h["val_total"] for h in strategy.history if "val_total" in h), default=None),
             "test_losses": losses,
             "seen": {n: judged[n] for n in seen},
             "unseen": {o.name: judged[o.name] for o in setup.unseen},
