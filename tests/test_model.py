@@ -314,3 +314,16 @@ def test_stalled_flags_a_run_that_stayed_near_its_first_loss():
     stuck = [{"train_loss": 400.0, "val_total": 380.0}, {"train_loss": 350.0, "val_total": 345.0}]
     assert not stalled(learned) and stalled(stuck) and not stalled([])
     assert stalled([{"train_loss": 10.0}, {"train_loss": 9.0}])  # without validation, the training loss
+
+
+def test_the_point_encoder_pools_the_same_with_and_without_gradients(dlr):
+    """Without gradients the max pool takes the faster path (amax); its features are the
+    gradient path's, bit for bit."""
+    model = GraspCVAE(dlr, TINY)
+    clouds = torch.stack([cloud(seed=k) for k in range(3)])
+    with torch.no_grad():
+        fast = model.point_encoder(clouds)
+    tracked = model.point_encoder(clouds)
+    assert tracked.requires_grad and not fast.requires_grad
+    assert torch.equal(fast, tracked.detach())
+    assert torch.equal(fast, model.point_encoder.point_mlp(clouds).max(dim=-2).values.detach())

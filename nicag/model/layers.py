@@ -21,7 +21,12 @@ class PointNetEncoder(nn.Module):
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """(B, N, 3) -> (B, features)."""
-        return self.point_mlp(points).max(dim=-2).values
+        per_point = self.point_mlp(points)
+        if per_point.requires_grad:  # the backward needs the index of each maximum
+            return per_point.max(dim=-2).values
+        # the same values about ten times faster on a CPU, where indices are not needed
+        # (evaluation, scoring, the frozen model of distillation)
+        return per_point.amax(dim=-2)
 
 
 class ResidualBlock(nn.Module):
