@@ -171,3 +171,20 @@ def test_one_loop_records_every_term_and_a_per_epoch_resume_is_for_one_training_
     joint.train_stream(stream)
     assert (tmp_path / "state.pt").is_file()
     assert len((tmp_path / "log.jsonl").read_text().splitlines()) == len(joint.history) > 0
+
+
+def test_every_strategy_learns_a_stream_of_every_registered_hand(hand):
+    """Each registered strategy, on each registered hand: two experiences learned, every
+    loss term finite, the buffer holding that hand's grasps."""
+    import dataclasses
+    import math
+
+    one_epoch = dataclasses.replace(SMALL_TRAIN, epochs=1)
+    for name in plugins.names("strategies"):
+        cls = plugins.load(plugins.STRATEGIES, name)
+        strategy = make_strategy(name, tiny_model(hand), one_epoch, memory_size=6 if cls.uses_memory else 0)
+        strategy.train_stream(tiny_stream(hand, count=2, m=10))
+        record = strategy.history[-1]
+        assert all(math.isfinite(v) for k, v in record.items() if k.startswith(("train_", "val_"))), (name, record)
+        if cls.uses_memory:
+            assert len(strategy.memory) == 6 and strategy.memory.grasps.theta.shape[-1] == hand.spec.dof, name
