@@ -2,12 +2,17 @@
 
 Workers are spawned (no state forked from the parent), end with the parent
 (nicag.processes), and when one dies the pool is replaced and every task it was running is
-submitted again.
+submitted again. Tasks are submitted again from one thread of the backend's own, which
+lives as long as the backend: a worker is started by the thread that submits to its pool,
+and Linux ends a worker whose starting thread ends (the parent-death signal follows that
+thread), so the short-lived thread that reports a broken pool must not start the new one's.
 """
 
 from __future__ import annotations
 
 import os
+import queue
+import struct
 import threading
 from concurrent.futures import Future, InvalidStateError
 from dataclasses import dataclass, field
@@ -98,11 +103,17 @@ class _Attempt:
     id: int = 0
     tries: int = 0  # runs lost with a worker this task was running in
     requeued: int = 0  # runs lost with a pool that broke before this task started
+    launch: int = 0  # which submission of the task is under way (reports name it)
     inner: Future | None = field(default=None, repr=False)
 
 
-# in a worker: the queue on which each task says which process runs it, before it starts
+# in a worker: the pipe on which each task says which process runs it, before it starts
 _reports = None
+# one report: attempt id, launch, worker pid. A pipe write of at most PIPE_BUF bytes is
+# atomic, so workers share the pipe without a lock: a lock (as multiprocessing's queues
+# hold while writing) would stay held forever by a worker killed while writing, and every
+# later report would wait for it
+_REPORT = struct.Struct("<qqq")
 
 
 def _start_tracked_worker(reports, initializer, initargs) -> None:
@@ -112,9 +123,9 @@ def _start_tracked_worker(reports, initializer, initargs) -> None:
         initializer(*initargs)
 
 
-def _tracked(attempt_id: int, function, *args):
-    # a SimpleQueue writes at once: the report is in the pipe even if the task then kills the process
-    _reports.put((attempt_id, os.getpid()))
+def _tracked(attempt_id: int, launch: int, function, *args):
+    # one write: the report is in the pipe even if the task then kills the process
+    _reports.send_bytes(_REPORT.pack(attempt_id, launch, os.getpid()))
     return function(*args)
 
 
@@ -138,7 +149,10 @@ class LocalBackend:
         self._lock = threading.RLock()
         self._closing = False
         self._next_id = 0
-        self._started: dict[int, int] = {}  # attempt id: worker pid, for tasks started in a worker
+        # (attempt id, launch): worker pid, for tasks started in a worker. The launch tells a
+        # report of this submission from a late one of an earlier submission, which a worker
+        # of a breaking pool can still pick up and start after its future has failed
+        self._started: dict[tuple[int, int], int] = {}
 
     # -- the context -----------------------------------------------------------------------------
     def __enter__(self):
@@ -146,8 +160,11 @@ class LocalBackend:
             import multiprocessing
 
             self._context = multiprocessing.get_context("spawn")
-            self._reports = self._context.SimpleQueue()
+            self._report_reader, self._reports = self._context.Pipe(duplex=False)
             self._pool = self._new_pool()
+            self._relaunches = queue.SimpleQueue()
+            self._relauncher = threading.Thread(target=self._relaunch_loop, name="nicag-relaunch", daemon=True)
+            self._relauncher.start()
         elif self.initializer is not None:
             self._restore = _ThreadState()
             self.initializer(*self.initargs)
@@ -168,6 +185,15 @@ class LocalBackend:
                 stop_pool(pool)
             else:
                 pool.shutdown(wait=True)
+        if getattr(self, "_relauncher", None) is not None:
+            self._relaunches.put(None)
+            self._relauncher.join()
+            self._relauncher = None
+        with self._lock:  # late callbacks of broken pools read no closed pipe
+            for end in (getattr(self, "_report_reader", None), getattr(self, "_reports", None)):
+                if end is not None:
+                    end.close()
+            self._report_reader = self._reports = None
         if self._manager is not None:
             self._manager.shutdown()
             self._manager = None
@@ -199,12 +225,13 @@ class LocalBackend:
         from concurrent.futures.process import BrokenProcessPool
 
         with self._lock:
+            attempt.launch += 1
             pool = self._pool
             try:
-                attempt.inner = pool.submit(_tracked, attempt.id, attempt.function, *attempt.args)
+                attempt.inner = pool.submit(_tracked, attempt.id, attempt.launch, attempt.function, *attempt.args)
             except BrokenProcessPool:  # it broke before this task reached it
                 pool = self._replace(pool)
-                attempt.inner = pool.submit(_tracked, attempt.id, attempt.function, *attempt.args)
+                attempt.inner = pool.submit(_tracked, attempt.id, attempt.launch, attempt.function, *attempt.args)
         attempt.inner.add_done_callback(lambda inner: self._finished(attempt, pool, inner))
 
     def _finished(self, attempt: _Attempt, pool, inner: Future) -> None:
@@ -216,7 +243,9 @@ class LocalBackend:
         lost = isinstance(inner.exception(), BrokenProcessPool)
         with self._lock:
             self._read_reports()
-            pid = self._started.pop(attempt.id, None)
+            pid = self._started.pop((attempt.id, attempt.launch), None)
+            for key in [k for k in self._started if k[0] == attempt.id and k[1] < attempt.launch]:
+                del self._started[key]  # late reports of its earlier submissions
             if not lost or self._closing or attempt.outer.cancelled():
                 _settle(attempt.outer, inner)
                 return
@@ -235,13 +264,25 @@ class LocalBackend:
                     pass
                 return
             self._replace(pool)
-        self._launch(attempt)
+        self._relaunches.put(attempt)  # submitted by the relaunch thread, which outlives this one
+
+    def _relaunch_loop(self) -> None:
+        while (attempt := self._relaunches.get()) is not None:
+            try:
+                self._launch(attempt)
+            except Exception:  # noqa: BLE001 - the backend closed before the task could run again
+                try:
+                    attempt.outer.set_exception(WorkerLostError(
+                        f"a worker process died running {describe_task(attempt.function, attempt.args)} and the "
+                        "backend closed before it could run again"))
+                except InvalidStateError:
+                    pass
 
     def _read_reports(self) -> None:
-        reports = getattr(self, "_reports", None)
-        while reports is not None and not reports.empty():
-            attempt_id, pid = reports.get()
-            self._started[attempt_id] = pid
+        reader = getattr(self, "_report_reader", None)
+        while reader is not None and reader.poll():
+            attempt_id, launch, pid = _REPORT.unpack(reader.recv_bytes())
+            self._started[(attempt_id, launch)] = pid
 
     def _replace(self, broken):
         """The pool in use, a new one if `broken` is still it (called with the lock held).
@@ -267,11 +308,14 @@ class LocalBackend:
 
 
 def _died(pool, pid: int) -> bool:
-    """Whether worker `pid` of a broken pool is dead (its other workers are still alive
-    while the pool fails its futures)."""
+    """Whether worker `pid` of a broken pool has ended (its other workers are still alive
+    while the pool fails its futures). A worker's sentinel is closed as it exits, a moment
+    before `is_alive()` can tell, and it is what told the pool: ask the sentinel."""
+    from multiprocessing.connection import wait
+
     processes = getattr(pool, "_processes", None) or {}
     process = next((p for p in processes.values() if p.pid == pid), None)
-    return process is None or not process.is_alive()
+    return process is None or bool(wait([process.sentinel], timeout=0))
 
 
 class _ThreadState:
