@@ -78,30 +78,29 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     hand = dataset.hand()
     torch.manual_seed(seed)
     model = GraspCVAE(hand, make_model_config(preset, num_points=dataset.points or 1024))
-    train, val = union_samples(dataset, "train"), union_samples(dataset, "val")
-    if len(train) == 0:
+    stream = dataset.stream()  # reads each experience file once; training and the counts share it
+    last = len(stream) - 1
+    train_count = sum(len(s) for s in stream.evaluation_sets("train", last))
+    if train_count == 0:
         raise DatasetError(f"{data_dir}: the dataset has no training grasps")
     state = run / "state.pt"
     strategy = make_strategy("offline", model, config, params={"schedule": "joint"}, seed=seed)
     strategy.loop_options = LoopOptions(log_path=run / "log.jsonl", progress=progress, description="IID-Offline",
                                         resume_path=state, report=say)
     torch.manual_seed(seed)  # the VAE's sampling noise starts from the seed, after the weights are drawn
-    strategy.train_stream(dataset.stream())
+    strategy.train_stream(stream)
     history = strategy.history
     kin = strategy.kinematics
-    per_object = {}
-    for name in dataset.order:
-        test = dataset.experience(name).samples("test")
-        if len(test):
-            per_object[name] = float(evaluate_loss(model, kin, test, config.weights).total.mean())
+    per_object = {name: float(evaluate_loss(model, kin, test, config.weights).total.mean())
+                  for name, test in zip(stream.order, stream.test_sets(last)) if len(test)}
     summary = {
         "strategy": "iid_offline",
         "dataset": str(Path(data_dir).resolve()),
         "hand": hand.spec.name,
         "preset": preset,
         "epochs_run": len(history),
-        "train_samples": len(train),
-        "val_samples": len(val),
+        "train_samples": train_count,
+        "val_samples": sum(len(s) for s in stream.evaluation_sets("val", last)),
         "test_loss": float(sum(per_object.values()) / max(len(per_object), 1)),
         "test_loss_per_experience": per_object,
         "train_config": {k: v for k, v in config.to_dict().items()},

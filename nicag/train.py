@@ -162,7 +162,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
     hooks = hooks or LoopHooks()
     if len(train) == 0:
         raise InputError("cannot train on an empty sample set")
-    kinematics = kinematics or model.hand.kinematics(dtype=torch.float32)
+    if kinematics is None:
+        kinematics = model.hand.kinematics(dtype=torch.float32)
     # foreach: one batched update over all tensors (the same numbers, a third of a small model's step on a CPU)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, foreach=True)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
@@ -206,6 +207,9 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
                     batch = config.augmentation(batch, generator)
                 hooks.before_minibatch(batch)
                 losses = hooks.minibatch_losses(model, kinematics, batch, config.weights)
+                if "current" not in losses:
+                    raise InputError(f"{type(hooks).__name__}.minibatch_losses must give the batch's own loss as "
+                                     f"'current'; it gave {', '.join(map(repr, losses)) or 'nothing'}")
                 hooks.before_backward(losses)
                 optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()
@@ -220,7 +224,7 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             record = {"epoch": epoch + 1,
                       **{("train_loss" if k == "current" else f"train_{k}"): v / seen for k, v in totals.items()},
                       "lr": optimizer.param_groups[0]["lr"]}
-            monitored = record.get("train_loss", math.inf)
+            monitored = record["train_loss"]
             if val is not None and len(val):
                 with average.applied(model) if average is not None else nullcontext():
                     terms = evaluate_loss(model, kinematics, val, config.weights)

@@ -327,3 +327,16 @@ def test_the_point_encoder_pools_the_same_with_and_without_gradients(dlr):
     assert tracked.requires_grad and not fast.requires_grad
     assert torch.equal(fast, tracked.detach())
     assert torch.equal(fast, model.point_encoder.point_mlp(clouds).max(dim=-2).values.detach())
+
+
+def test_loop_hooks_without_the_batch_loss_are_named(dlr):
+    from nicag.train import LoopHooks, fit
+
+    class OnlyPenalty(LoopHooks):
+        def minibatch_losses(self, model, kinematics, batch, weights):
+            return {"penalty": sum(p.square().sum() for p in model.parameters())}
+
+    samples = SampleSet(cloud()[None], torch.zeros(8, dtype=torch.long), random_grasps(dlr, 8))
+    with pytest.raises(InputError, match="OnlyPenalty.minibatch_losses must give .*'current'.*'penalty'"):
+        fit(GraspCVAE(dlr, TINY), samples, None, TrainConfig(epochs=1, batch_size=8), generator=torch.Generator(),
+            hooks=OnlyPenalty())

@@ -28,7 +28,7 @@ from nicag.cl.access import StrategyView
 from nicag.cl.callbacks import CALLBACKS, CallbackError, callback_like_names, check_callback_name
 from nicag.errors import InputError
 from nicag.losses import model_loss
-from nicag.train import LoopHooks, TrainConfig
+from nicag.train import LoopHooks, TrainConfig, fit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -222,8 +222,6 @@ class Strategy:
         return self.history
 
     def _fit(self, train, val) -> list[dict]:
-        from nicag.train import fit
-
         if len(train) == 0:
             raise InputError(f"experience {self.view.name!r} has no training grasps")
         self.history = []  # filled as the epochs end

@@ -270,11 +270,11 @@ class LocalBackend:
         while (attempt := self._relaunches.get()) is not None:
             try:
                 self._launch(attempt)
-            except Exception:  # noqa: BLE001 - the backend closed before the task could run again
+            except Exception as exc:  # noqa: BLE001 - the backend closed meanwhile, or a new pool failed
                 try:
                     attempt.outer.set_exception(WorkerLostError(
-                        f"a worker process died running {describe_task(attempt.function, attempt.args)} and the "
-                        "backend closed before it could run again"))
+                        f"a worker process died running {describe_task(attempt.function, attempt.args)} and it "
+                        f"could not be submitted again: {exc}"))
                 except InvalidStateError:
                     pass
 
