@@ -118,3 +118,34 @@ def model_loss(model, kinematics, points, grasp: Grasp, object_index=None, weigh
 def learnability(loss: torch.Tensor) -> torch.Tensor:
     """Eq. 2: exp(-loss) of each sample under the model just trained."""
     return torch.exp(-loss)
+
+
+def mean_grasps(samples) -> Grasp:
+    """(O,) each cloud's mean grasp: the mean wrist position and joint angles, and the
+    rotation nearest the mean of the rotation matrices (the chordal mean)."""
+    from nicag.rotations import matrix_to_quat
+
+    grasps, index = samples.grasps, samples.object_index
+    count = len(samples.points)
+    dtype = grasps.t.dtype
+    n = torch.zeros(count, dtype=dtype).index_add_(0, index, torch.ones(len(index), dtype=dtype)).clamp_min(1)
+    t = torch.zeros(count, 3, dtype=dtype).index_add_(0, index, grasps.t) / n[:, None]
+    theta = torch.zeros(count, grasps.dof, dtype=dtype).index_add_(0, index, grasps.theta) / n[:, None]
+    rotations = quat_to_matrix(grasps.q)
+    total = torch.zeros(count, 3, 3, dtype=dtype).index_add_(0, index, rotations)
+    u, _, vh = torch.linalg.svd(total + 1e-12 * torch.eye(3, dtype=dtype))
+    d = torch.linalg.det(u @ vh)
+    fix = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], dim=-1))
+    return Grasp(t, matrix_to_quat(u @ fix @ vh), theta)
+
+
+def mean_grasp_loss(kinematics, samples, weights: LossWeights = LossWeights(), batch_size: int = 1024) -> torch.Tensor:
+    """(M,) the grasp loss (no KL) of predicting each sample's object's mean grasp
+    (`mean_grasps`): the baseline a model that has learned nothing but the mean beats."""
+    means = mean_grasps(samples)
+    parts = []
+    for start in range(0, len(samples), batch_size):
+        rows = slice(start, start + batch_size)
+        index = samples.object_index[rows]
+        parts.append(grasp_loss(kinematics, means[index], samples.grasps[rows], weights=weights).total)
+    return torch.cat(parts) if parts else torch.zeros(0)

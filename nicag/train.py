@@ -21,7 +21,8 @@ import torch
 from nicag.data.augment import Augmentation
 from nicag.data.samples import SampleSet  # re-exported: nicag.train.SampleSet
 from nicag.errors import InputError
-from nicag.losses import LossWeights, model_loss
+from nicag.losses import LossWeights, mean_grasp_loss, model_loss
+from nicag.model.physics import TERMS as PHYSICS_TERMS, PhysicsWeights, evaluate_physics, physics_losses
 from nicag.weight_average import WeightAverage
 
 
@@ -35,9 +36,13 @@ class TrainConfig:
     lr_factor: float = 0.1
     plateau_patience: int = 5
     min_lr: float = 2e-6
-    early_stop_patience: int = 15  # epochs without a better validation loss
+    # epochs without a better validation loss; epochs whose validation loss is still at
+    # the mean grasp's (`at_mean_grasp`) never count toward it
+    early_stop_patience: int = 15
     seed: int = 0
     weights: LossWeights = field(default_factory=LossWeights)
+    # the training terms beyond reconstruction (nicag.model.physics); OFF turns them off
+    physics: PhysicsWeights = field(default_factory=PhysicsWeights)
     # applied to every training batch (never to validation): None trains on the data as is
     augmentation: Augmentation | None = None
     # decay of an exponential moving average of the weights (nicag.weight_average), which
@@ -62,13 +67,35 @@ TRAIN_PRESETS = {
 }
 
 
-def stalled(history: list[dict], share: float = 0.5) -> bool:
-    """True when training never got below `share` of its first epoch's loss (validation
-    loss when recorded): the model stayed near the mean grasp (see docs/model.md)."""
+# a validation reconstruction loss above this share of the mean-grasp baseline's has not
+# left the mean grasp: a model that predicts each object's mean grasp scores 1.0 by
+# definition, and every model that learned its grasps scored below 0.5 on the quick stream
+MEAN_GRASP_SHARE = 0.8
+
+
+def at_mean_grasp(record: dict, share: float = MEAN_GRASP_SHARE) -> bool:
+    """True for an epoch record whose reconstruction loss (validation's when recorded, else
+    training's) is at least `share` of the mean-grasp baseline of the same samples: the
+    model predicts about each object's mean grasp and has not learned its grasps."""
+    if "val_baseline" in record:
+        return record["val_total"] - record.get("val_kl", 0.0) >= share * record["val_baseline"]
+    if "train_baseline" in record:
+        return record["train_loss"] >= share * record["train_baseline"]
+    return False
+
+
+def best_record(history: list[dict]) -> dict | None:
+    """The record of the epoch whose weights training returned (the best monitored loss)."""
     if not history:
-        return False
-    key = "val_total" if "val_total" in history[0] else "train_loss"
-    return min(r[key] for r in history) > share * history[0][key]
+        return None
+    return min(history, key=lambda r: r.get("monitored", r.get("val_total", r["train_loss"])))
+
+
+def stalled(history: list[dict]) -> bool:
+    """True when the weights training returned are still at the mean grasp (`at_mean_grasp`
+    of the best epoch's record): the model did not learn its grasps (docs/model.md)."""
+    best = best_record(history)
+    return best is not None and at_mean_grasp(best)
 
 
 @torch.no_grad()
@@ -171,6 +198,11 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
     average = WeightAverage(model, config.weight_average) if config.weight_average is not None else None
     history = [] if history is None else history
     best, best_state, stale = math.inf, None, 0
+    # the mean-grasp baseline: the loss of predicting each object's mean grasp for every sample
+    judged = val if val is not None and len(val) else train
+    with torch.no_grad():
+        baseline = float(mean_grasp_loss(kinematics, judged, config.weights).mean())
+    baseline_key = "val_baseline" if judged is val else "train_baseline"
     resume_path = Path(resume_path) if resume_path else None
     if resume_path is not None and resume_path.exists():
         state = _load_state(resume_path)
@@ -210,6 +242,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
                 if "current" not in losses:
                     raise InputError(f"{type(hooks).__name__}.minibatch_losses must give the batch's own loss as "
                                      f"'current'; it gave {', '.join(map(repr, losses)) or 'nothing'}")
+                if config.physics.active:  # the same terms for every strategy, on the batch's own grasps
+                    losses.update(physics_losses(model, kinematics, batch, config.physics))
                 hooks.before_backward(losses)
                 optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()
@@ -224,12 +258,19 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             record = {"epoch": epoch + 1,
                       **{("train_loss" if k == "current" else f"train_{k}"): v / seen for k, v in totals.items()},
                       "lr": optimizer.param_groups[0]["lr"]}
-            monitored = record["train_loss"]
+            monitored = record["train_loss"] + sum(record.get(f"train_{k}", 0.0) for k in PHYSICS_TERMS)
             if val is not None and len(val):
                 with average.applied(model) if average is not None else nullcontext():
                     terms = evaluate_loss(model, kinematics, val, config.weights)
+                    physics = evaluate_physics(model, kinematics, val, config.physics, seed=config.seed)
                 record.update({f"val_{k}": v for k, v in terms.mean().items()})
-                monitored = record["val_total"]
+                record.update({f"val_{k}": v for k, v in physics.items()})
+                # the training objective on validation: what the schedule, the early stop
+                # and the best epoch follow (val_total stays the reconstruction loss, the L)
+                monitored = record["val_total"] + sum(physics.values())
+            record[baseline_key] = baseline
+            record["monitored"] = monitored
+            record["at_mean_grasp"] = at_mean_grasp(record)
             record["seconds"] = time.perf_counter() - start
             scheduler.step(monitored)
             history.append(record)
@@ -239,8 +280,9 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             bar.set_postfix(loss=f"{monitored:.3f}", lr=f"{record['lr']:.0e}")
             if monitored < best - 1e-9:
                 kept = average.state if average is not None else model.state_dict()
-                best, best_state, stale = monitored, copy.deepcopy(kept), 0
-            else:
+                best, best_state = monitored, copy.deepcopy(kept)
+                stale = 0
+            elif not record["at_mean_grasp"]:  # never stop early while still at the mean grasp
                 stale += 1
             if resume_path is not None:
                 _save_state(resume_path, model=model.state_dict(), optimizer=optimizer.state_dict(),

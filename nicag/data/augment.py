@@ -95,7 +95,8 @@ def rotate_samples(samples, rotations: torch.Tensor):
         raise InputError(f"rotate_samples needs one rotation per cloud, {len(samples.points)}, got {tuple(rotations.shape)}")
     points = rotate_points(samples.points, rotations)
     grasps = rotate_grasps(samples.grasps, rotations[samples.object_index])
-    return SampleSet(points, samples.object_index.clone(), grasps)
+    fields = None if samples.fields is None else samples.fields.rotated(rotations)
+    return SampleSet(points, samples.object_index.clone(), grasps, fields)
 
 
 def random_axis_rotations(n: int, axis, generator: torch.Generator | None = None, dtype=torch.float64) -> torch.Tensor:
@@ -119,7 +120,8 @@ def random_rotate(samples, generator: torch.Generator | None = None, per_sample:
     from nicag.data.samples import SampleSet
 
     if per_sample:
-        samples = SampleSet(samples.points[samples.object_index], torch.arange(len(samples)), samples.grasps)
+        samples = SampleSet(samples.points[samples.object_index], torch.arange(len(samples)), samples.grasps,
+                            samples.fields_of(samples.object_index))
     count, dtype = len(samples.points), samples.points.dtype
     rotations = (random_rotations(count, generator, dtype=dtype) if axis is None
                  else random_axis_rotations(count, axis, generator, dtype=dtype))
@@ -150,4 +152,4 @@ class Augmentation:
             points = point_dropout(points, self.max_dropout, generator)
         if self.sigma > 0:
             points = jitter(points, self.sigma, self.clip, generator)
-        return SampleSet(points, samples.object_index, samples.grasps)
+        return SampleSet(points, samples.object_index, samples.grasps, samples.fields)

@@ -139,7 +139,13 @@ class GraspExperience:
 
         dtype = dtype or torch.float32
         grasps = self.grasps_of(split).to(dtype=dtype)
-        return SampleSet(torch.as_tensor(self.points, dtype=dtype)[None], torch.zeros(len(grasps), dtype=torch.long), grasps)
+        fields = None if self.mesh_vertices is None or self.mesh_faces is None else self.field().to(dtype)
+        return SampleSet(torch.as_tensor(self.points, dtype=dtype)[None], torch.zeros(len(grasps), dtype=torch.long), grasps,
+                         fields)
+
+    def field(self):
+        """The object's signed distance field (a one-object FieldStack), made once per mesh."""
+        return object_field(self.mesh_vertices, self.mesh_faces)
 
     def object(self):
         """The object as a GraspObject (from the stored mesh, in the grasps' frame)."""
@@ -156,3 +162,22 @@ class GraspExperience:
     def metric_summary(self) -> Mapping[str, float]:
         """{metric: mean over the grasps} (NaN-free metrics only)."""
         return {k: float(np.mean(v)) for k, v in self.metrics.items() if len(v) and np.isfinite(v).all()}
+
+
+_FIELDS: dict = {}
+
+
+def object_field(vertices: np.ndarray, faces: np.ndarray):
+    """The FieldStack of one closed mesh, cached by the mesh's bytes (an experience is read
+    again at every phase of a stream; its field is made once)."""
+    import trimesh
+
+    from nicag.energy.object_field import FieldStack
+
+    vertices, faces = np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int64)
+    key = hashlib.sha256(vertices.tobytes() + faces.tobytes()).hexdigest()
+    if key not in _FIELDS:
+        if len(_FIELDS) >= 512:
+            _FIELDS.clear()
+        _FIELDS[key] = FieldStack.from_mesh(trimesh.Trimesh(vertices, faces, process=False))
+    return _FIELDS[key]

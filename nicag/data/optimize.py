@@ -10,7 +10,7 @@ One batch of candidates is made in four steps:
    fingers at the pre-grasp blended toward closed by `preshape`, each free joint moved by
    up to `joint_noise` of its range; `contacts` pads chosen per pose, the opposing
    finger's (the thumb's) last pad and `contacts - 1` pads of other fingers at random;
-2. annealing (nicag.data.anneal) of the grasp energy (nicag.data.grasp_energy) over the
+2. annealing (nicag.data.anneal) of the grasp energy (nicag.energy.grasp_energy) over the
    wrist translation, rotation and free joints of the whole batch, `steps` steps;
 3. the cheap rejection: a pose is simulated only when every pad is within
    `max_pad_distance` of the surface, no hand point is deeper than `max_field_depth` in
@@ -162,7 +162,7 @@ class GraspOptimizer(Synthesizer):
     config_class = OptimizeConfig
 
     def __init__(self, hand, config: OptimizeConfig | Mapping | None = None):
-        from nicag.data.hand_spheres import hand_spheres
+        from nicag.energy.hand_spheres import hand_spheres
 
         super().__init__(hand, config)
         config = self.config
@@ -192,8 +192,8 @@ class GraspOptimizer(Synthesizer):
         """The GraspEnergy of `obj` under this config (float32 unless dtype is given)."""
         import torch
 
-        from nicag.data.grasp_energy import GraspEnergy, Weights
-        from nicag.data.object_field import ObjectField
+        from nicag.energy.grasp_energy import GraspEnergy, Weights
+        from nicag.energy.object_field import ObjectField
         from nicag.objects import as_object
 
         c = self.config

@@ -23,6 +23,10 @@ class SampleSet:
     points: torch.Tensor  # (O, N, 3)
     object_index: torch.Tensor  # (M,) long
     grasps: Grasp  # (M,)
+    # the objects' signed distance fields (nicag.energy.object_field.FieldStack), one per
+    # cloud, for the training terms that need to know what is inside an object; None when
+    # the samples came without their meshes
+    fields: object = None
 
     def __post_init__(self):
         if self.points.ndim != 3 or self.points.shape[-1] != 3:
@@ -31,6 +35,8 @@ class SampleSet:
             raise InputError("SampleSet needs one object index per grasp")
         if len(self.object_index) and int(self.object_index.max()) >= len(self.points):
             raise InputError("SampleSet object index out of range")
+        if self.fields is not None and len(self.fields) != len(self.points):
+            raise InputError(f"SampleSet has {len(self.points)} clouds but {len(self.fields)} object fields")
 
     def __len__(self) -> int:
         return len(self.object_index)
@@ -38,7 +44,11 @@ class SampleSet:
     def subset(self, index: torch.Tensor) -> "SampleSet":
         """The samples at `index`, with only the clouds they use."""
         used, remapped = torch.unique(self.object_index[index], return_inverse=True)
-        return SampleSet(self.points[used], remapped, self.grasps[index])
+        return SampleSet(self.points[used], remapped, self.grasps[index], self.fields_of(used))
+
+    def fields_of(self, clouds: torch.Tensor):
+        """The fields of the clouds at `clouds` (None when the set has none)."""
+        return None if self.fields is None else self.fields.select(clouds)
 
     def batches(self, batch_size: int, generator: torch.Generator | None = None, shuffle: bool = True):
         order = torch.randperm(len(self), generator=generator) if shuffle else torch.arange(len(self))
@@ -51,8 +61,14 @@ class SampleSet:
         for s in sets:
             offsets.append(total)
             total += len(s.points)
+        fields = None
+        if sets and all(s.fields is not None for s in sets):
+            from nicag.energy.object_field import FieldStack
+
+            fields = FieldStack.cat([s.fields for s in sets])
         return SampleSet(
             torch.cat([s.points for s in sets]),
             torch.cat([s.object_index + o for s, o in zip(sets, offsets)]),
             Grasp.cat([s.grasps for s in sets]),
+            fields,
         )

@@ -17,8 +17,9 @@ from nicag.model.config import ModelConfig
 from nicag.model.layers import PointNetEncoder, residual_mlp
 from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
 
-# codes drawn per generated grasp; the most self-consistent are kept (GraspCVAE.generate)
+# codes drawn per generated grasp; those of lowest grasp energy are kept (GraspCVAE.generate)
 DEFAULT_OVERSAMPLE = 5
+GENERATION_SELECTIONS = ("energy", "consistency")
 
 
 @dataclass
@@ -191,6 +192,26 @@ class GraspCVAE(nn.Module):
         decoded, rotation = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)), frames)
         return ModelOutput(decoded, rotation, mu, logvar, *self._prior(features))
 
+    def reconstruct_and_draw(self, points, grasp: Grasp, object_index=None, draws: int = 1,
+                             sample: bool = True) -> tuple[Grasp, Grasp | None]:
+        """(reconstructions (B,), prior grasps (B * draws,) or None): the grasps decoded
+        from q(z | P, g) (a draw when `sample`, else its mean) and from `draws` prior codes
+        per row, on each row's own cloud, from one pass of the point encoder; with gradients."""
+        features, frames = self._condition(self._points(points), object_index)
+        mu, logvar = self._posterior(features, frames, grasp)
+        z = mu + torch.randn_like(mu) * (0.5 * logvar).exp() if sample else mu
+        recon, _ = self._decode_vector(self.decoder(torch.cat([features, z], dim=-1)), frames)
+        if draws < 1:
+            return recon, None
+        features = features.repeat_interleave(draws, dim=0)
+        frames = None if frames is None else frames.repeat_interleave(draws, dim=0)
+        codes = torch.randn(len(features), self.config.latent, dtype=features.dtype, device=features.device)
+        prior_mu, prior_logvar = self._prior(features)
+        if prior_mu is not None:
+            codes = prior_mu + (0.5 * prior_logvar).exp() * codes
+        prior, _ = self._decode_vector(self.decoder(torch.cat([features, codes], dim=-1)), frames)
+        return recon, prior
+
     @torch.no_grad()
     def reconstruct(self, points, grasp: Grasp, object_index=None) -> Grasp:
         """The grasp decoded from the mean of q(z | P, g)."""
@@ -212,16 +233,25 @@ class GraspCVAE(nn.Module):
 
     @torch.no_grad()
     def generate(self, points, n: int, generator: torch.Generator | None = None, temperature: float = 1.0,
-                 oversample: int = DEFAULT_OVERSAMPLE) -> Grasp:
+                 oversample: int = DEFAULT_OVERSAMPLE, fields=None, select: str = "energy") -> Grasp:
         """n grasps per cloud from the prior: (n,) for one cloud (N, 3), (B, n) for (B, N, 3).
 
         temperature scales the prior's standard deviation: below 1 the samples stay nearer
         the prior's centre, where the decoder has seen most training codes. With
-        oversample k > 1, k * n codes are drawn and the n grasps with the smallest
-        `reconstruction_error` are kept, in the order they were drawn: a code that lands
-        where the encoder put no grasp of this object tends to decode to a blend of grasps
-        that the model does not reconstruct (docs/model.md). oversample=1 keeps every draw.
+        oversample k > 1, k * n codes are drawn and n of them kept, in the order they were
+        drawn, by `select`:
+
+        - "energy" (the default): the n with the lowest grasp energy
+          (`nicag.model.physics.grasp_energy`: the training terms with the generation
+          weights, no simulation). `fields` (a FieldStack, one field per cloud, in the
+          clouds' frame) lets it see hand points inside the object; without it the energy
+          reads the cloud alone (object points inside the hand, fingers' distance to it);
+        - "consistency": the n with the smallest `reconstruction_error`.
+
+        oversample=1 keeps every draw (docs/model.md).
         """
+        if select not in GENERATION_SELECTIONS:
+            raise InputError(f"unknown selection {select!r}; choose one of {', '.join(GENERATION_SELECTIONS)}")
         points = self._points(points)
         single = points.ndim == 2
         clouds = points[None] if single else points
@@ -243,16 +273,22 @@ class GraspCVAE(nn.Module):
             frames = frames[:, None].expand(-1, draws, -1, -1)
         grasp, _ = self._decode_vector(self.decoder(inputs), frames)
         if draws > int(n):
-            grasp = self._most_consistent(inputs[..., : features.shape[-1]], frames, grasp, int(n))
+            if select == "energy":
+                from nicag.model.physics import grasp_energy
+
+                score = grasp_energy(self, grasp, clouds, fields)
+            else:
+                score = self._consistency(inputs[..., : features.shape[-1]], frames, grasp)
+            keep = score.topk(int(n), dim=1, largest=False).indices.sort(dim=1).values
+            grasp = grasp[torch.arange(len(clouds), device=keep.device)[:, None], keep]
         return grasp[0] if single else grasp
 
-    def _most_consistent(self, features, frames, grasp: Grasp, n: int) -> Grasp:
-        """The n of each cloud's (B, draws) grasps with the smallest reconstruction error;
-        features (B, draws, F) and frames (B, draws, 3, 3) or None are those they were drawn with."""
+    def _consistency(self, features, frames, grasp: Grasp) -> torch.Tensor:
+        """(B, draws) reconstruction errors of each cloud's (B, draws) grasps; features
+        (B, draws, F) and frames (B, draws, 3, 3) or None are those they were drawn with."""
         count, draws = grasp.batch_shape
         flat = Grasp(grasp.t.reshape(count * draws, 3), grasp.q.reshape(count * draws, 4),
                      grasp.theta.reshape(count * draws, -1))
         error = self._reconstruction_error(features.reshape(count * draws, -1),
                                            None if frames is None else frames.reshape(count * draws, 3, 3), flat)
-        keep = error.reshape(count, draws).topk(n, dim=1, largest=False).indices.sort(dim=1).values
-        return grasp[torch.arange(count, device=keep.device)[:, None], keep]
+        return error.reshape(count, draws)

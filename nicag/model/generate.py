@@ -12,11 +12,12 @@ from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
 
 def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | None = None,
-                    temperature: float = 1.0, oversample: int = DEFAULT_OVERSAMPLE) -> Grasp:
+                    temperature: float = 1.0, oversample: int = DEFAULT_OVERSAMPLE, select: str = "energy") -> Grasp:
     """n grasps for a mesh (trimesh.Trimesh, GraspObject, mesh file path or object name).
 
-    `temperature` and `oversample` are those of `GraspCVAE.generate` (by default
-    `nicag.model.cvae.DEFAULT_OVERSAMPLE` codes per grasp, the most self-consistent kept).
+    `temperature`, `oversample` and `select` are those of `GraspCVAE.generate` (by default
+    `nicag.model.cvae.DEFAULT_OVERSAMPLE` codes per grasp, those of lowest grasp energy
+    kept, the energy knowing the mesh's inside through its signed distance field).
 
     The model works in an object frame centred at the centre of mass, as its training
     objects are; the cloud is sampled there and the grasps are moved back into the mesh's
@@ -34,8 +35,13 @@ def generate_grasps(model, mesh, n: int = 20, seed: int = 0, num_points: int | N
     centre = np.asarray(obj.mesh.center_mass, dtype=np.float64)
     points = obj.sample_surface(num_points or model.config.num_points, seed=seed) - centre
     model.eval()
+    fields = None
+    if oversample > 1 and select == "energy":  # the draws are ranked knowing what is inside the object
+        from nicag.data.experience import object_field
+
+        fields = object_field(np.asarray(obj.mesh.vertices) - centre, np.asarray(obj.mesh.faces))
     grasps = model.generate(torch.tensor(points, dtype=torch.float32), n, generator=torch.Generator().manual_seed(seed),
-                            temperature=temperature, oversample=oversample)
+                            temperature=temperature, oversample=oversample, fields=fields, select=select)
     return Grasp(grasps.t + torch.tensor(centre + offset, dtype=grasps.t.dtype), grasps.q, grasps.theta)
 
 

@@ -44,11 +44,14 @@ class GraspEnergy:
     """
 
     def __init__(self, hand, spheres, field, weights: Weights, dtype=torch.float32):
+        from nicag.energy.hand_body import HandBody
+
         spec = hand.spec
         self.dtype = dtype
         self.kin = hand.kinematics(dtype=dtype)
         self.field = field
         self.weights = weights
+        self.body = HandBody(spheres, dtype)
         self.free = torch.tensor([spec.index(n) for n in spec.free_joints])
         self.lower = torch.tensor(spec.lower[self.free.numpy()], dtype=dtype)
         self.upper = torch.tensor(spec.upper[self.free.numpy()], dtype=dtype)
@@ -58,17 +61,7 @@ class GraspEnergy:
         self.multiplier = torch.tensor([c.multiplier for c in spec.couplings], dtype=dtype)
         self.offset = torch.tensor([c.offset for c in spec.couplings], dtype=dtype)
         self.dof = spec.dof
-        self.pad_link = torch.tensor(spheres.pad_link)
-        self.pad_point = torch.tensor(spheres.pad_point, dtype=dtype)
-        self.sphere_link = torch.tensor(spheres.sphere_link)
-        self.sphere_centre = torch.tensor(spheres.sphere_centre, dtype=dtype)
-        self.sphere_radius = torch.tensor(spheres.sphere_radius, dtype=dtype)
-        finger = torch.tensor(spheres.sphere_finger)
-        self.finger_spheres = torch.nonzero(finger >= 0).squeeze(-1)
-        finger, radius = finger[self.finger_spheres], self.sphere_radius[self.finger_spheres]
-        # pairs of different fingers only: the links of one finger touch by design
-        self.pair = torch.triu(finger[:, None] != finger[None], 1).to(dtype)
-        self.pair_reach = radius[:, None] + radius[None]
+        self.pad_link = self.body.pad_link
 
     def theta(self, free: torch.Tensor) -> torch.Tensor:
         """(B, dof) joint vectors: the free joints, and their followers through the couplings."""
@@ -93,7 +86,7 @@ class GraspEnergy:
     def pads(self, t, r6, free, contacts) -> torch.Tensor:
         """(B, C, 3) positions of the chosen pads."""
         poses, rotation, _ = self._posed(t, r6, free)
-        return self._to_world(poses, rotation, t, self.pad_link[contacts], self.pad_point[contacts])
+        return self._to_world(poses, rotation, t, self.body.pad_link[contacts], self.body.pad_point[contacts])
 
     def hand_points(self, t, r6, free) -> torch.Tensor:
         """(B, N, 3) hand surface points in the object frame."""
@@ -101,22 +94,21 @@ class GraspEnergy:
 
     def terms(self, t, r6, free, contacts) -> dict:
         """{term: (B,)} unweighted (see the module docstring)."""
+        from nicag.energy import terms
+
+        body = self.body
         poses, rotation, world = self._posed(t, r6, free)
-        pads = self._to_world(poses, rotation, t, self.pad_link[contacts], self.pad_point[contacts])  # (B, C, 3)
+        pads = self._to_world(poses, rotation, t, body.pad_link[contacts], body.pad_point[contacts])  # (B, C, 3)
         pad_distance = self.field.distance(pads)
         normal = self._normals(pads)
         force = -normal.sum(1)  # inward unit forces at the contacts
         torque = torch.cross(pads, -normal, dim=-1).sum(1)
         fc = torch.cat([force, torque / 0.05], dim=-1).norm(dim=-1)  # torque over a 5 cm lever: one unit
 
-        centres = self._to_world(poses, rotation, t, self.sphere_link.expand(len(t), -1), self.sphere_centre)
-        # a sphere overlaps the object exactly when its centre is nearer the surface than its
-        # radius: one term for hand points in the object and object points in the hand
-        pen = torch.relu(self.sphere_radius - self.field.distance(centres)).sum(-1)
-        fingers = centres[:, self.finger_spheres]
-        between = torch.cdist(fingers, fingers)
-        spen = (torch.relu(self.pair_reach - between) * self.pair).sum((-1, -2))
-        joints = (torch.relu(free - self.upper) + torch.relu(self.lower - free)).sum(-1)
+        centres = self._to_world(poses, rotation, t, body.sphere_link.expand(len(t), -1), body.sphere_centre)
+        pen = terms.sphere_overlap(body.sphere_radius, self.field.distance(centres))
+        spen = terms.self_overlap(centres[:, body.finger_spheres], body.pair, body.pair_reach)
+        joints = terms.beyond_limits(free, self.lower, self.upper)
         return {"fc": fc, "dis": pad_distance.abs().sum(-1), "pen": pen, "spen": spen,
                 "joints": joints}
 

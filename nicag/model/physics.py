@@ -1,0 +1,197 @@
+"""Training terms beyond reconstruction: grasps the model makes should not start inside
+the object, should touch it with the fingers, and should not cross their own fingers.
+
+A reconstruction loss alone teaches the decoder where grasps are on average; a code
+drawn from the prior then decodes to a blend of grasps, often a centimetre or more inside
+the object. These terms score the posed hand against the object, differentiably through
+the torch kinematics, on the reconstructions **and** on grasps decoded from prior codes of
+the same objects (what `generate` draws is what is trained). They are the grasp energy's
+terms (nicag.energy.terms), in metres, each with its own weight:
+
+- hand_in_object: sum over the hand's spheres of how far each reaches into the object
+  (its radius minus the signed distance of its centre, from the object's field);
+- object_in_hand: sum over object surface points of how deep each lies inside the hand;
+- contact: sum over fingers of the distance of the finger's nearest pad to the object;
+- self_penetration: overlap of spheres of different fingers;
+- joint_limits: free joints beyond their limits (zero for GraspCVAE, whose decoder keeps
+  every joint within its limits; kept for decoders that do not).
+
+They are training terms: the evaluation loss (L of the paper's tables, learnability,
+distillation) stays the reconstruction loss of nicag.losses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from nicag.energy import terms as energy_terms
+from nicag.errors import InputError
+from nicag.grasp import Grasp
+
+TERMS = ("hand_in_object", "object_in_hand", "contact", "self_penetration", "joint_limits")
+
+
+@dataclass(frozen=True)
+class PhysicsWeights:
+    """Weights of the training terms (per metre; 0 turns a term off) and what they see.
+
+    prior_draws: grasps decoded from prior codes per training grasp (0: the terms score
+    reconstructions only). cloud_points: object points that the object-in-hand term
+    checks (an even subset of each cloud). The defaults were chosen on validation data by
+    the sweep in benchmarks/README.md ("Training terms"); see docs/model.md.
+    """
+
+    hand_in_object: float = 100.0
+    object_in_hand: float = 10.0
+    contact: float = 20.0
+    self_penetration: float = 100.0
+    joint_limits: float = 10.0
+    prior_draws: int = 1
+    cloud_points: int = 256
+
+    def __post_init__(self):
+        for name in TERMS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise InputError(f"PhysicsWeights.{name} must be a non-negative number, got {value!r}")
+        for name in ("prior_draws", "cloud_points"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "prior_draws" else 1):
+                raise InputError(f"PhysicsWeights.{name} must be a {'non-negative' if name == 'prior_draws' else 'positive'} "
+                                 f"integer, got {value!r}")
+
+    @property
+    def active(self) -> bool:
+        return any(getattr(self, name) > 0 for name in TERMS)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+OFF = PhysicsWeights(**{name: 0.0 for name in TERMS}, prior_draws=0)
+# what `GraspCVAE.generate` ranks its draws by: the same terms; a grasp that starts inside
+# the object fails the headline test whatever else it does, so penetration weighs most
+GENERATION_WEIGHTS = PhysicsWeights(hand_in_object=100.0, object_in_hand=100.0, contact=10.0, self_penetration=100.0,
+                                    joint_limits=10.0, cloud_points=512)
+
+
+_BODIES: dict = {}
+
+
+def hand_body(hand):
+    """The hand's HandBody (spheres and pads), made once per hand description."""
+    from nicag.data.hand_frames import hand_frames
+    from nicag.energy.hand_body import HandBody
+    from nicag.energy.hand_spheres import hand_spheres
+
+    key = (hand.spec.name, str(hand.spec.urdf))
+    if key not in _BODIES:
+        _BODIES[key] = HandBody(hand_spheres(hand, hand_frames(hand)))
+    return _BODIES[key]
+
+
+def _even_subset(points: torch.Tensor, count: int) -> torch.Tensor:
+    """(O, count, 3): every k-th point of each cloud (all of them when it has no more)."""
+    n = points.shape[1]
+    if n <= count:
+        return points
+    return points[:, torch.linspace(0, n - 1, count).round().long()]
+
+
+def grasp_terms(kinematics, body, grasps: Grasp, free: torch.Tensor, lower, upper, clouds: torch.Tensor,
+                cloud_index: torch.Tensor, fields=None, which=TERMS) -> dict[str, torch.Tensor]:
+    """{term: (R,)} unweighted, for grasps (R,) in their objects' frames.
+
+    clouds (O, N, 3) with cloud_index (R,); fields a FieldStack aligned with clouds (the
+    hand-in-object term needs it and is left out without one); free (R, F) the free joints.
+    """
+    poses = kinematics.link_poses_tensor(grasps.theta, wrist=grasps)  # in the object frame
+    centres = body.sphere_centres(poses)
+    radius = body.sphere_radius.to(centres.dtype)
+    out = {}
+    if "hand_in_object" in which and fields is not None:
+        out["hand_in_object"] = energy_terms.sphere_overlap(radius, fields.distance(centres, cloud_index))
+    if "object_in_hand" in which:
+        out["object_in_hand"] = energy_terms.points_inside_spheres(clouds, centres, radius, cloud_index)
+    if "contact" in which:
+        pad_distance = energy_terms.cloud_distance(body.pads(poses), clouds, cloud_index)
+        out["contact"] = energy_terms.finger_contact(pad_distance, body.pad_finger, body.fingers)
+    if "self_penetration" in which:
+        out["self_penetration"] = energy_terms.self_overlap(centres[:, body.finger_spheres], body.pair.to(centres.dtype),
+                                                            body.pair_reach.to(centres.dtype))
+    if "joint_limits" in which:
+        out["joint_limits"] = energy_terms.beyond_limits(free, lower, upper)
+    return out
+
+
+def physics_losses(model, kinematics, batch, weights: PhysicsWeights, sample: bool = True) -> dict[str, torch.Tensor]:
+    """{term: weighted mean} over the batch's reconstructions and `weights.prior_draws`
+    prior grasps per row, for every term with a positive weight (see the module docstring).
+
+    The reconstructions draw z from q(z | P, g) when `sample` (as training does), else
+    decode its mean. One pass of the point encoder serves both.
+    """
+    which = tuple(name for name in TERMS if getattr(weights, name) > 0)
+    if not which:
+        return {}
+    recon, prior = model.reconstruct_and_draw(batch.points, batch.grasps, batch.object_index, weights.prior_draws,
+                                              sample=sample)
+    grasps = recon if prior is None else Grasp.cat([recon, prior])
+    index = batch.object_index if prior is None else torch.cat(
+        [batch.object_index, batch.object_index.repeat_interleave(weights.prior_draws)])
+    clouds = _even_subset(batch.points.to(kinematics.dtype), weights.cloud_points)
+    fields = getattr(batch, "fields", None)
+    free = grasps.theta.index_select(-1, model.free_index)
+    lower, upper = model.lower[model.free_index], model.upper[model.free_index]
+    values = grasp_terms(kinematics, hand_body(model.hand), grasps.to(dtype=kinematics.dtype), free, lower, upper,
+                         clouds, index, None if fields is None else fields.to(kinematics.dtype), which)
+    return {name: getattr(weights, name) * value.mean() for name, value in values.items()}
+
+
+@torch.no_grad()
+def evaluate_physics(model, kinematics, samples, weights: PhysicsWeights, batch_size: int = 512,
+                     seed: int = 0) -> dict[str, float]:
+    """{term: weighted mean} over a sample set (validation): reconstructions from the mean
+    of q and prior draws seeded by `seed` (the same draws every epoch, so epochs compare)."""
+    if not weights.active or len(samples) == 0:
+        return {}
+    was_training = model.training
+    model.eval()
+    state = torch.get_rng_state()
+    torch.manual_seed(seed)
+    totals, seen = {}, 0
+    try:
+        for batch in samples.batches(batch_size, shuffle=False):
+            for name, value in physics_losses(model, kinematics, batch, weights, sample=False).items():
+                totals[name] = totals.get(name, 0.0) + float(value) * len(batch)
+            seen += len(batch)
+    finally:
+        torch.set_rng_state(state)
+        model.train(was_training)
+    return {name: value / seen for name, value in totals.items()}
+
+
+@torch.no_grad()
+def grasp_energy(model, grasps: Grasp, clouds: torch.Tensor, fields=None,
+                 weights: PhysicsWeights = GENERATION_WEIGHTS, chunk: int = 256) -> torch.Tensor:
+    """(B, K) the weighted sum of the terms for grasps (B, K) on clouds (B, N, 3), with
+    their fields (a FieldStack of B) when known: the energy `generate` ranks draws by."""
+    count, draws = grasps.batch_shape
+    kinematics = model.hand.kinematics(dtype=torch.float32, device=clouds.device)
+    flat = Grasp(grasps.t.reshape(-1, 3), grasps.q.reshape(-1, 4), grasps.theta.reshape(count * draws, -1))
+    index = torch.arange(count, device=clouds.device).repeat_interleave(draws)
+    which = tuple(name for name in TERMS if getattr(weights, name) > 0)
+    subset = _even_subset(clouds.to(torch.float32), weights.cloud_points)
+    fields = None if fields is None else fields.to(torch.float32)
+    lower, upper = model.lower[model.free_index], model.upper[model.free_index]
+    body = hand_body(model.hand)
+    parts = []
+    for start in range(0, len(index), chunk):
+        rows = slice(start, start + chunk)
+        g = flat[rows].to(dtype=torch.float32)
+        values = grasp_terms(kinematics, body, g, g.theta.index_select(-1, model.free_index), lower, upper, subset,
+                             index[rows], fields, which)
+        parts.append(sum(getattr(weights, name) * value for name, value in values.items()))
+    return torch.cat(parts).reshape(count, draws)
