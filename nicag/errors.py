@@ -50,3 +50,12 @@ class JobError(NicagError):
 
 class WorkerLostError(NicagError):
     """A task's worker process died (killed, out of memory) more often than it is retried."""
+
+
+class FolderInUseError(JobError):
+    """Another process holds the folder a job would write (nicag.folder_lock); `holder` is
+    what it recorded of itself (pid, host, command, started), None when it wrote nothing."""
+
+    def __init__(self, message: str, holder: dict | None = None):
+        super().__init__(message)
+        self.holder = holder

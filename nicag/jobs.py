@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from nicag.errors import JobError
+from nicag.folder_lock import LOCK_FILE, folder_contents
 
 JOB_FILE = "job.json"
 FORMAT = "nicag-job"
@@ -140,7 +141,16 @@ class Claim:
 
 
 def _holds_only_the_record(folder: Path) -> bool:
-    return all(p.name == JOB_FILE or p.is_dir() or p.stat().st_size == 0 for p in folder.rglob("*"))
+    return all(p.name in (JOB_FILE, LOCK_FILE) or p.is_dir() or p.stat().st_size == 0 for p in folder.rglob("*"))
+
+
+def _empty(folder: Path) -> None:
+    """Delete what `folder` holds, but not the lock of the job that empties it."""
+    for entry in folder_contents(folder):
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
 
 
 def claim_folder(folder: str | Path, job: Job, restart: bool = False, restart_flag: str = "--restart",
@@ -161,7 +171,7 @@ def claim_folder(folder: str | Path, job: Job, restart: bool = False, restart_fl
         raise JobError(f"{folder} is a file, not a folder")
     record = read_job(folder)
     if record is None:
-        if not folder.exists() or not any(folder.iterdir()):
+        if not folder.exists() or not folder_contents(folder):
             return Claim(folder, job, resuming=False)
         if adopt is not None and adopt(folder):
             from nicag.io import write_text_atomic
@@ -175,7 +185,7 @@ def claim_folder(folder: str | Path, job: Job, restart: bool = False, restart_fl
         raise JobError(f"{folder}: holds the output of `{record.get('command')}`, not of `{job.command}`; "
                        "choose another folder")
     if restart:
-        shutil.rmtree(folder)
+        _empty(folder)
         return Claim(folder, job, resuming=False)
     differences = job.differences(record)
     if not differences:

@@ -17,6 +17,7 @@ import torch
 
 from nicag.counts import positive_int
 from nicag.errors import InputError
+from nicag.folder_lock import holds_folder
 from nicag.io import write_text_atomic
 
 
@@ -27,6 +28,7 @@ def union_samples(dataset, split: str):
     return SampleSet.concat([dataset.experience(name).samples(split) for name in dataset.order])
 
 
+@holds_folder("run_dir", "log")
 def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quick", epochs: int | None = None,
                   seed: int = 0, progress: bool = True, restart: bool = False,
                   log: Callable[[str], None] | None = None) -> dict:

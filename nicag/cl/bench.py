@@ -18,6 +18,7 @@ from typing import Callable
 
 from nicag.cl.cell import Cell, run_cell
 from nicag.errors import InputError
+from nicag.folder_lock import holds_folder
 from nicag.train import TrainConfig
 
 METHODS = ("finetune", "offline", "ewc", "si", "er", "er-rm", "ni-wl", "ni-wl-rd", "ni-wl-rm", "ni-wl-rm-kd")
@@ -88,6 +89,7 @@ def _check_list(values, what: str, minimum: int) -> tuple:
     return values
 
 
+@holds_folder("out_dir", "say")
 def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=None, seeds=None, orders=None,
               epochs: int | None = None, batch_size: int | None = None, params: dict | None = None, simulate: bool = False, workers: int | None = None,
               execution=None, progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:

@@ -22,6 +22,7 @@ import numpy as np
 from nicag.data.errors import DatasetError
 from nicag.data.experience import DEFAULT_POINTS, SPLITS, GraspExperience, object_seed, split_labels
 from nicag.errors import InputError
+from nicag.folder_lock import folder_contents, holds_folder
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off")
 GRASP_ARRAYS = ("t", "q", "theta")
@@ -81,6 +82,7 @@ def _grasp_arrays(t, q, theta, dof: int, name: str) -> tuple[np.ndarray, np.ndar
     return arrays[0], q, arrays[2]
 
 
+@holds_folder("out")
 def import_grasps(out: str | Path, hand, mesh, t, q, theta, *, name: str | None = None, scale: float = 1.0,
                   center: bool = True, metrics: Mapping[str, np.ndarray] | None = None, points: int = DEFAULT_POINTS,
                   seed: int = 0, fix_couplings: bool = False, evaluate: bool = False, density: float | None = None,
@@ -148,7 +150,7 @@ def _add(out, hand, experience: GraspExperience, points: int, replace: bool, ori
         if int(manifest.get("points", points)) != points:
             raise DatasetError(f"{out}: clouds have {manifest.get('points')} points, not {points}")
     else:
-        if out.exists() and any(out.iterdir()):
+        if out.exists() and folder_contents(out):
             raise DatasetError(f"{out}: exists and is not a nicag dataset; choose an empty or new folder")
         manifest = new_manifest(hand, "nicag.data.import_grasps", {"imported": True}, {}, points)
     names = [e["name"] for e in manifest["experiences"]]
@@ -171,6 +173,7 @@ def _add(out, hand, experience: GraspExperience, points: int, replace: bool, ori
     return GraspDataset(out)
 
 
+@holds_folder("out")
 def import_folder(out: str | Path, hand, folder: str | Path, *, scale: float = 1.0, center: bool = True,
                   points: int = DEFAULT_POINTS, seed: int = 0, fix_couplings: bool = False, evaluate: bool = False,
                   replace: bool = False):

@@ -25,6 +25,7 @@ from nicag.data.experience import DEFAULT_POINTS, SPLITS, GraspExperience, objec
 from nicag.data.optimize import OptimizeConfig
 from nicag.data.synthesis import SynthesisConfig, _jsonable
 from nicag.errors import InputError
+from nicag.folder_lock import holds_folder
 from nicag.objects.household import DEFAULT_COUNT as HOUSEHOLD_COUNT
 
 # objects in a row, from the start, that give no grasp before a run gives up on the hand
@@ -131,6 +132,7 @@ def _run_task(task: _Task, queue=None) -> tuple[int, GraspExperience, dict]:
 
 
 # ---- the run ---------------------------------------------------------------------------------
+@holds_folder("out", "log")
 def make_dataset(
     out: str | Path,
     hand,

@@ -26,6 +26,7 @@ from typing import Callable
 import torch
 
 from nicag.errors import InputError
+from nicag.folder_lock import folder_contents, holds_folder
 from nicag.run.presets import RunPreset, run_preset
 
 CHECKPOINT_FORMAT = "nicag-run-checkpoint"
@@ -532,6 +533,7 @@ def _uses_memory(strategy: str) -> bool:
     return bool(strategy_class(strategy).uses_memory)
 
 
+@holds_folder("out", "say")
 def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
         preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
         workers: int | None = None, resume: bool = False, progress: bool = True,
@@ -539,7 +541,8 @@ def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, 
     """Run the closed loop into folder `out` (see the module doc); returns the run's summary.
 
     out must not exist (or be empty) unless `resume`, which continues the run there with
-    the same inputs and options. stop_after: train at most this many experiences in this
+    the same inputs and options. The run holds `out` (nicag.folder_lock) from its first
+    step: a second job on it is refused (FolderInUseError) naming this one. stop_after: train at most this many experiences in this
     call, then return (the run stays unfinished; resume continues it). execution: where
     synthesis and judging run (nicag.execution: "local" processes by default, or "ray");
     the run's numbers are the same on either.
@@ -554,14 +557,14 @@ def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, 
     if setup.dataset is not None:
         inputs["data"] = input_record(data, setup.dataset.digest())
     job = Job("nicag run", inputs, setup.options())
-    exists = out.exists() and (out.is_file() or any(out.iterdir()))
+    exists = bool(folder_contents(out))  # the folder is there now: the lock made it
     if exists and not resume:
         raise InputError(f"{out}: exists and is not empty; give --resume to continue the run in it, "
                          "or choose a new folder")
     if resume:
         record = read_job(out) if out.is_dir() else None
         if record is None:
-            raise InputError(f"{out}: holds no run to resume" + ("" if out.exists() else " (it does not exist)"))
+            raise InputError(f"{out}: holds no run to resume" + ("" if exists else " (it is empty or did not exist)"))
         differences = job.differences(record) if record.get("command") == job.command else []
         if differences:
             raise InputError(f"{out}: holds a run with other inputs or options ({'; '.join(differences)}); "
