@@ -41,10 +41,12 @@ def verify(path, found: str, expected, error: type[Exception] = NicagError, reco
 
 def folder_digest(path: str | Path, suffixes: tuple[str, ...] | None = None) -> str:
     """One sha256 over the names and contents of the files under `path` (those ending in
-    `suffixes`, or all), so a changed, added or removed file changes it."""
+    `suffixes`, or all but a job's lock file), so a changed, added or removed file changes it."""
+    from nicag.folder_lock import LOCK_FILE
+
     root = Path(path)
     digest = hashlib.sha256()
-    for file in sorted(p for p in root.rglob("*") if p.is_file()):
+    for file in sorted(p for p in root.rglob("*") if p.is_file() and p.name != LOCK_FILE):
         if suffixes is None or file.suffix.lower() in suffixes:
             digest.update(f"{file.relative_to(root).as_posix()}\0{sha256_file(file)}\n".encode())
     return digest.hexdigest()

@@ -34,6 +34,7 @@ from nicag.errors import FolderInUseError, JobError
 LOCK_FILE = ".nicag.lock"
 _OPEN_TRIES = 20  # a holder may remove the file (or the folder) just as it is opened
 _READ_WAIT = 1.0  # seconds a refused job waits for a new holder to finish writing its record
+_LOOK_TRIES = 5  # tries of the lock 20 ms apart: lock_holder holds it shared for a moment to look
 _COMMAND_SHOWN = 200  # characters of the holder's command line a message shows
 
 
@@ -134,7 +135,7 @@ def _acquire(folder: Path, made: list[Path], say) -> _Hold:
         except OSError as exc:
             raise _named(exc, f"cannot make the lock file {LOCK_FILE} in folder {folder}") from None
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            _lock_now(fd)
         except BlockingIOError:
             record = _read_record(fd, wait=_READ_WAIT)
             os.close(fd)
@@ -155,6 +156,19 @@ def _acquire(folder: Path, made: list[Path], say) -> _Hold:
             say(f"{folder}: took over the lock left by {_describe(left)}, which ended without giving it back")
         return _Hold(fd, path, made)
     raise JobError(f"{folder}: its lock file kept changing while it was taken; try again")
+
+
+def _lock_now(fd: int) -> None:
+    """flock(fd) exclusively without waiting for a holder (BlockingIOError while one holds
+    it); a moment's shared lock taken by lock_holder to look is waited out."""
+    for attempt in range(_LOOK_TRIES):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            if attempt == _LOOK_TRIES - 1:
+                raise
+            time.sleep(0.02)
 
 
 def _release(key, hold: _Hold) -> None:

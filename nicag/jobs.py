@@ -6,7 +6,8 @@ in `job.json`, and a later command continues that folder only if it is the same 
 
 The same job continues ("resuming at ..."); anything else is refused with the difference
 named and the flag that starts over. A folder nicag did not make, or one inside another
-job's folder, is never written into.
+job's folder, is never written into. While a job runs it holds its folder
+(nicag.folder_lock); the lock file it keeps there is no part of the folder's contents.
 """
 
 from __future__ import annotations

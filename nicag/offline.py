@@ -40,6 +40,8 @@ def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quic
     given the same dataset and options; a finished run is not trained again; a run folder
     of another dataset or other options is refused (JobError) unless `restart`, which
     deletes it and starts over. `log` receives messages such as "resuming at epoch ...".
+    The run holds `run_dir` while it trains (nicag.folder_lock): a second job on it is
+    refused (FolderInUseError) naming this one.
     """
     from nicag.data.errors import DatasetError
     from nicag.data.storage import open_dataset

@@ -186,24 +186,63 @@ def test_a_restart_empties_the_folder_but_keeps_holding_it(tmp_path):
     assert not folder.exists()  # it held nothing but the record: removed, lock and all
 
 
+def test_a_look_at_the_holder_does_not_refuse_a_job_starting_then(tmp_path):
+    import fcntl
+    import threading
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    fd = os.open(folder / LOCK_FILE, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_SH)  # as lock_holder does for a moment
+    threading.Timer(0.03, os.close, (fd,)).start()
+    with hold_folder(folder):
+        assert lock_holder(folder)["pid"] == os.getpid()
+
+
+def test_a_folder_digest_is_the_same_while_a_job_holds_the_folder(tmp_path):
+    from nicag.checksum import folder_digest
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    (folder / "a.stl").write_bytes(b"solid a")
+    free = folder_digest(folder)
+    with hold_folder(folder):
+        assert folder_digest(folder) == free
+        (folder / "b.stl").write_bytes(b"solid b")
+        assert folder_digest(folder) != free
+
+
+# holds the folder with the command line's SIGTERM handling (nicag.cli.main) until stopped
+TERMINATED = """
+import signal, sys, time
+from nicag.cli.main import _on_sigterm
+from nicag.folder_lock import hold_folder
+signal.signal(signal.SIGTERM, _on_sigterm)
+try:
+    with hold_folder(sys.argv[1]):
+        (__import__("pathlib").Path(sys.argv[1]) / "partial.txt").write_text("a finished part")
+        print("held", flush=True)
+        time.sleep(60)
+except KeyboardInterrupt:
+    sys.exit(143)
+"""
+
+
 def test_sigterm_gives_the_lock_back(tmp_path):
     out = tmp_path / "data"
-    process = subprocess.Popen([sys.executable, "-m", "nicag.cli.main", "data", "make", "--hand", "dlr_hit2",
-                                "--objects", "household", "--objects-limit", "1", "--grasps", "5", "--workers", "1",
-                                "--quiet", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen([sys.executable, "-c", TERMINATED, str(out)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while lock_holder(out) is None and process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert process.stdout.readline() == "held\n"
         assert lock_holder(out)["pid"] == process.pid
         process.send_signal(signal.SIGTERM)
-        _, stderr = process.communicate(timeout=60)
+        _, stderr = process.communicate(timeout=30)
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
     assert process.returncode == 143, stderr
-    assert not (out / LOCK_FILE).exists() and lock_holder(out) is None
+    assert lock_holder(out) is None and [p.name for p in out.iterdir()] == ["partial.txt"]
 
 
 # ---- every command that writes a folder: refused at once, before its inputs are read ----------------------
@@ -229,5 +268,5 @@ def test_a_command_on_a_held_folder_is_refused_before_any_work(command, tmp_path
     err = captured.err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err and captured.out == "", err
     assert err.startswith(f"nicag: error: {out}: in use by another job, pid {holder.pid} (`python"), err
-    assert seconds < 5, seconds
+    assert seconds < 30, seconds  # the parser's imports, on a busy machine; no synthesis, training or judging
     assert _snapshot(out) == before

@@ -99,7 +99,8 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     job: a folder holds one setting). workers: cells run in that many processes (or Ray
     tasks) at once (None: every core, or every CPU of the Ray cluster); execution: where
     (nicag.execution: "local" by default, or "ray"). Every cell computes the same numbers
-    wherever it runs.
+    wherever it runs. The bench holds `out_dir` while it runs (nicag.folder_lock): a second
+    job on it is refused (FolderInUseError) naming this one.
     """
     from nicag import plugins
     from nicag.data.storage import open_dataset

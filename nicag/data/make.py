@@ -170,7 +170,9 @@ def make_dataset(
     other settings or objects are refused naming the difference, unless `restart`, which
     deletes the folder and starts over. When the first `give_up_after_empty` objects all
     give no grasp (None or 0: never), the run stops with a DatasetError listing the
-    commonest rejection reasons and what to check; what was committed is kept.
+    commonest rejection reasons and what to check; what was committed is kept. The run
+    holds `out` while it runs (nicag.folder_lock): a second job on it is refused
+    (FolderInUseError) naming this one.
     """
     from nicag.data.storage import (GraspDataset, experience_file_name, new_manifest, read_manifest,
                                     write_experience, write_manifest, OBJECTS_DIR, MANIFEST)
