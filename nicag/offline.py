@@ -17,6 +17,7 @@ import torch
 
 from nicag.counts import positive_int
 from nicag.errors import InputError
+from nicag.folder_lock import holds_folder
 from nicag.io import write_text_atomic
 
 
@@ -27,6 +28,7 @@ def union_samples(dataset, split: str):
     return SampleSet.concat([dataset.experience(name).samples(split) for name in dataset.order])
 
 
+@holds_folder("run_dir", "log")
 def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quick", epochs: int | None = None,
                   seed: int = 0, progress: bool = True, restart: bool = False,
                   log: Callable[[str], None] | None = None) -> dict:
@@ -38,6 +40,8 @@ def train_offline(data_dir: str | Path, run_dir: str | Path, preset: str = "quic
     given the same dataset and options; a finished run is not trained again; a run folder
     of another dataset or other options is refused (JobError) unless `restart`, which
     deletes it and starts over. `log` receives messages such as "resuming at epoch ...".
+    The run holds `run_dir` while it trains (nicag.folder_lock): a second job on it is
+    refused (FolderInUseError) naming this one.
     """
     from nicag.data.errors import DatasetError
     from nicag.data.storage import open_dataset

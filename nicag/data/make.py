@@ -25,6 +25,7 @@ from nicag.data.experience import DEFAULT_POINTS, SPLITS, GraspExperience, objec
 from nicag.data.optimize import OptimizeConfig
 from nicag.data.synthesis import SynthesisConfig, _jsonable
 from nicag.errors import InputError
+from nicag.folder_lock import holds_folder
 from nicag.objects.household import DEFAULT_COUNT as HOUSEHOLD_COUNT
 
 # objects in a row, from the start, that give no grasp before a run gives up on the hand
@@ -131,6 +132,7 @@ def _run_task(task: _Task, queue=None) -> tuple[int, GraspExperience, dict]:
 
 
 # ---- the run ---------------------------------------------------------------------------------
+@holds_folder("out", "log")
 def make_dataset(
     out: str | Path,
     hand,
@@ -168,7 +170,9 @@ def make_dataset(
     other settings or objects are refused naming the difference, unless `restart`, which
     deletes the folder and starts over. When the first `give_up_after_empty` objects all
     give no grasp (None or 0: never), the run stops with a DatasetError listing the
-    commonest rejection reasons and what to check; what was committed is kept.
+    commonest rejection reasons and what to check; what was committed is kept. The run
+    holds `out` while it runs (nicag.folder_lock): a second job on it is refused
+    (FolderInUseError) naming this one.
     """
     from nicag.data.storage import (GraspDataset, experience_file_name, new_manifest, read_manifest,
                                     write_experience, write_manifest, OBJECTS_DIR, MANIFEST)
