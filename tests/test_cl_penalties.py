@@ -10,7 +10,7 @@ import torch
 from cl_helpers import SMALL_TRAIN, tiny_experiences, tiny_model, tiny_stream
 from nicag.cl import make_strategy
 from nicag.cl.distill import DistillationWeights, distillation_loss, distillation_weights, frozen_copy
-from nicag.cl.regularizers import EWCState, SIState, empirical_fisher
+from nicag.cl.regularizers import EWCState, SIState, empirical_fisher, ewc_fisher
 from nicag.errors import InputError
 from nicag.losses import LossWeights
 
@@ -71,7 +71,7 @@ def test_ewc_penalty_is_zero_at_the_anchor_and_grows_away(dlr):
 
 
 def test_si_importance_is_never_negative_and_its_penalty_grows_away(dlr):
-    strategy = make_strategy("si", tiny_model(dlr), SMALL_TRAIN)
+    strategy = make_strategy("si", tiny_model(dlr), SMALL_TRAIN, params={"path_from": "experience"})
     strategy.train_stream(tiny_stream(dlr, count=2, m=20))
     omega = strategy.si.omega
     assert omega and all(bool((o >= 0).all()) for o in omega.values())
@@ -107,11 +107,180 @@ def test_si_path_counts_the_task_gradient_only(dlr):
         assert torch.allclose(state.path[n], expected[n], rtol=1e-3, atol=1e-9)
 
 
+# ---- EWC and SI on a two-parameter linear model, against numbers worked out by hand ----
+
+def _line(a: float, b: float) -> torch.nn.Linear:
+    """y = a x + b: two parameters, weight a and bias b."""
+    line = torch.nn.Linear(1, 1)
+    with torch.no_grad():
+        line.weight.fill_(a)
+        line.bias.fill_(b)
+    return line
+
+
+def _ab(tensors: dict) -> tuple[float, float]:
+    return float(tensors["weight"].flatten()[0]), float(tensors["bias"].flatten()[0])
+
+
+# four samples (x, y); at a = 1, b = 0 the residuals a x + b - y are 1, 1, -1, -2, so each
+# squared loss's gradient (2 r x, 2 r) is (2, 2), (4, 2), (0, -2), (-4, -4)
+X = torch.tensor([[1.0], [2.0], [0.0], [1.0]])
+Y = torch.tensor([0.0, 1.0, 1.0, 3.0])
+
+
+def _squared_loss(line):
+    return lambda rows: (line(X[rows]).flatten() - Y[rows]).square()
+
+
+def test_ewc_fisher_per_sample_and_minibatch_by_hand():
+    line = _line(1.0, 0.0)
+    # per sample: the mean of the squares, a: (4 + 16 + 0 + 16) / 4 = 9, b: (4 + 4 + 4 + 16) / 4 = 7
+    assert _ab(ewc_fisher(line, _squared_loss(line), 4, "per_sample")) == pytest.approx((9.0, 7.0))
+    # minibatches {0, 1}, {2, 3}: mean gradients (3, 2) and (-2, -3), squared (9, 4) and (4, 9): mean 6.5, 6.5
+    assert _ab(ewc_fisher(line, _squared_loss(line), 4, "minibatch", batch_size=2)) == pytest.approx((6.5, 6.5))
+    # batches of 3: {0, 1, 2} mean gradient (2, 2/3), {3} (-4, -4): a (4 + 16) / 2 = 10, b (4/9 + 16) / 2 = 74/9
+    assert _ab(ewc_fisher(line, _squared_loss(line), 4, "minibatch", batch_size=3)) == pytest.approx((10.0, 74 / 9))
+    # a minibatch of one is a sample
+    assert _ab(ewc_fisher(line, _squared_loss(line), 4, "minibatch", batch_size=1)) == pytest.approx((9.0, 7.0))
+    with pytest.raises(InputError, match="fisher must be one of per_sample, minibatch"):
+        ewc_fisher(line, _squared_loss(line), 4, "per_batch")
+
+
+@pytest.mark.parametrize("fisher, half, expected", [
+    # at (a, b) = (1.5, -1) against the anchor (1, 0): (w - w*)^2 = (0.25, 1)
+    ("per_sample", True, 0.05 * (9 * 0.25 + 7 * 1)),  # the original: (lambda / 2) sum F (w - w*)^2 = 0.4625
+    ("per_sample", False, 0.1 * (9 * 0.25 + 7 * 1)),  # 0.925
+    ("minibatch", False, 0.1 * (6.5 * 0.25 + 6.5 * 1)),  # Avalanche: lambda sum F (w - w*)^2 = 0.8125
+    ("minibatch", True, 0.05 * (6.5 * 0.25 + 6.5 * 1)),  # 0.40625
+])
+def test_ewc_penalty_by_hand_for_both_readings(fisher, half, expected):
+    line = _line(1.0, 0.0)
+    state = EWCState(half=half)
+    state.consolidate(line, ewc_fisher(line, _squared_loss(line), 4, fisher, batch_size=2))
+    assert float(state.penalty(line, 0.1)) == 0.0
+    moved = _line(1.5, -1.0)
+    assert float(state.penalty(moved, 0.1)) == pytest.approx(expected)
+    # a second experience adds its Fisher (online EWC) and moves the anchor to (1.5, -1)
+    state.consolidate(moved, {"weight": torch.ones(1, 1), "bias": torch.ones(1)})
+    assert float(state.penalty(_line(1.5, -1.0), 0.1)) == 0.0
+    assert _ab(state.fisher) == pytest.approx((10.0, 8.0) if fisher == "per_sample" else (7.5, 7.5))
+
+
+def _two_step_path(state: SIState, c: float, steps) -> tuple[float, float]:
+    """Drive SIState through optimizer steps given as (total gradient, weights after), end
+    the experience, and return the path as it stood before."""
+    line = _line(0.0, 0.0)
+    state.begin_experience(line)
+    for (grad_a, grad_b), (a, b) in steps:
+        state.before_step(line)
+        line.weight.grad = torch.tensor([[grad_a]])
+        line.bias.grad = torch.tensor([grad_b])
+        with torch.no_grad():
+            line.weight.fill_(a)
+            line.bias.fill_(b)
+        state.after_step(line, c)
+    path = _ab(state.path)
+    state.end_experience(line)
+    return path
+
+
+# The experience starts at w = (0, 0), which is also the anchor w* of an earlier
+# experience with importance Omega = (1, 2); c = 0.5, xi = 0.01.
+# Step 1 at w = (0, 0): total gradient (2, -1), to w = (-0.2, 0.1). The penalty's gradient
+#   is zero at its anchor, so -g * dw = (0.4, 0.1) for every reading.
+# Step 2 at w = (-0.2, 0.1): total gradient (1, 2), to w = (-0.3, 0.2), dw = (-0.1, 0.1).
+#   The penalty's gradient there: 2 s c Omega (w - w*) = s * (-0.2, 0.2) with s = 1 (the
+#   original) or 1/2 (half). Task gradient = total - penalty's:
+#   s = 1: (1.2, 1.8), -g * dw = (0.12, -0.18), path (0.52, -0.08);
+#   s = 1/2: (1.1, 1.9), -g * dw = (0.11, -0.19), path (0.51, -0.09);
+#   total gradient: -g * dw = (0.1, -0.2), path (0.5, -0.1).
+# End: (w_end - w_start)^2 + xi = (0.09, 0.04) + 0.01 = (0.1, 0.05).
+STEPS = [((2.0, -1.0), (-0.2, 0.1)), ((1.0, 2.0), (-0.3, 0.2))]
+
+
+@pytest.mark.parametrize("reading, expected_path, expected_omega", [
+    # the original: task gradient, ReLU floor: gain (5.2, -1.6) -> (5.2, 0); Omega (6.2, 2)
+    (dict(task_gradient=True, floor=0.0), (0.52, -0.08), (6.2, 2.0)),
+    # task gradient, half: gain (5.1, -1.8) -> (5.1, 0); Omega (6.1, 2)
+    (dict(task_gradient=True, floor=0.0, half=True), (0.51, -0.09), (6.1, 2.0)),
+    # Avalanche: total gradient, no floor: gain (5, -2); Omega (6, 0)
+    (dict(task_gradient=False, floor=None), (0.5, -0.1), (6.0, 0.0)),
+    # Avalanche's cap on the accumulated importance (here 5.5 instead of its 0.001)
+    (dict(task_gradient=False, floor=None, cap=5.5, half=True), (0.5, -0.1), (5.5, 0.0)),
+])
+def test_si_omega_on_a_two_step_path_by_hand(reading, expected_path, expected_omega):
+    state = SIState(0.01, **reading)
+    state.anchor = {"weight": torch.zeros(1, 1), "bias": torch.zeros(1)}
+    state.omega = {"weight": torch.ones(1, 1), "bias": torch.full((1,), 2.0)}
+    state.total = dict(state.omega)
+    assert _two_step_path(state, 0.5, STEPS) == pytest.approx(expected_path, abs=1e-6)
+    assert _ab(state.omega) == pytest.approx(expected_omega, abs=1e-5)
+    assert _ab(state.anchor) == pytest.approx((-0.3, 0.2))
+    # the penalty at w = (0, 0) against w* = (-0.3, 0.2): s c sum Omega (w - w*)^2
+    s = 0.5 if reading.get("half") else 1.0
+    omega_a, omega_b = expected_omega
+    assert float(state.penalty(_line(0.0, 0.0), 0.5)) == pytest.approx(s * 0.5 * (omega_a * 0.09 + omega_b * 0.04))
+
+
+def test_si_floor_and_cap_act_where_they_should():
+    """Without an earlier importance (a first experience), the original keeps no negative
+    gain and Avalanche's reading keeps it: step 1 then 2 of STEPS give a path of
+    (0.5, -0.1) for both gradients, gain (5, -2)."""
+    relu = SIState(0.01)
+    _two_step_path(relu, 0.5, STEPS)
+    assert _ab(relu.omega) == pytest.approx((5.0, 0.0), abs=1e-5)
+    bare = SIState(0.01, task_gradient=False, floor=None, cap=0.001)
+    _two_step_path(bare, 0.5, STEPS)
+    assert _ab(bare.total) == pytest.approx((5.0, -2.0)) and _ab(bare.omega) == pytest.approx((0.001, -2.0), rel=1e-5)
+
+
+def test_si_path_waits_until_training_leaves_the_mean_grasp(dlr):
+    """path_from "learned": with no importance yet, the path begins after the first epoch
+    whose loss is at most half the first epoch's (nicag.train.stalled), at the weights of
+    that moment; "experience" begins it at the experience's first step."""
+    waiting = make_strategy("si", tiny_model(dlr), SMALL_TRAIN)
+    literal = make_strategy("si", tiny_model(dlr), SMALL_TRAIN, params={"path_from": "experience"})
+    for strategy in (waiting, literal):
+        strategy.before_experience()
+    assert not waiting.si.on_path and literal.si.on_path
+    waiting.history = [{"val_total": 10.0}]
+    waiting.after_epoch()
+    waiting.history.append({"val_total": 6.0})
+    waiting.after_epoch()
+    assert not waiting.si.on_path  # 6 > 10 / 2: still near the mean grasp
+    waiting.before_backward()
+    waiting.after_update()  # a step before the path begins adds nothing
+    _nudge(waiting.model, 1e-3)
+    waiting.history.append({"val_total": 5.0})
+    waiting.after_epoch()
+    assert waiting.si.on_path
+    assert all(torch.equal(waiting.si.start[n], p.detach()) for n, p in waiting.model.named_parameters())
+    waiting.si.end_experience(waiting.model)
+    assert waiting.si.omega and not waiting.si.on_path
+
+
+def test_si_without_a_path_gathers_no_importance_and_adds_no_term(dlr):
+    strategy = make_strategy("si", tiny_model(dlr), SMALL_TRAIN)
+    strategy.si.end_experience(strategy.model)  # an experience that never left the mean grasp
+    assert strategy.si.anchor and not strategy.si.omega
+    assert strategy.extra_losses(None) == {}
+    assert strategy._path_waits()  # the next experience waits again
+
+
+def test_regularizer_parameters_are_checked_by_name(dlr):
+    for name, params, field in [("ewc", {"fisher": "batch"}, "fisher"), ("ewc", {"half": 1}, "half"),
+                                ("ewc", {"lam": -1.0}, "lam"), ("si", {"gradient": "penalty"}, "gradient"),
+                                ("si", {"damping": 0.0}, "damping"), ("si", {"floor": "relu"}, "floor"),
+                                ("si", {"cap": 0}, "cap"), ("si", {"path_from": "start"}, "path_from")]:
+        with pytest.raises(InputError, match=f"^{field} must"):
+            make_strategy(name, tiny_model(dlr), SMALL_TRAIN, params=params)
+
+
 def test_ewc_and_si_state_survive_a_checkpoint(dlr):
-    for name in ("ewc", "si"):
-        strategy = make_strategy(name, tiny_model(dlr), SMALL_TRAIN)
+    for name, params in (("ewc", None), ("si", {"path_from": "experience"})):
+        strategy = make_strategy(name, tiny_model(dlr), SMALL_TRAIN, params=params)
         strategy.train_stream(tiny_stream(dlr, count=2, m=10))
-        copy_ = make_strategy(name, copy.deepcopy(strategy.model), SMALL_TRAIN)
+        copy_ = make_strategy(name, copy.deepcopy(strategy.model), SMALL_TRAIN, params=params)
         copy_.load_state_dict(strategy.state_dict())
         batch = tiny_experiences(dlr, 1, 10)[0].samples("train")
         _nudge(copy_.model, 1e-3)
