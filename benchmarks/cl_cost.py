@@ -1,10 +1,14 @@
-"""What the neuro-inspired algorithm costs beside the baselines, measured in one run:
+"""What the continual strategies cost beside Fine-tune, measured in one run:
 
 (a) one training step (forward, backward, Adam step) of a minibatch of 32 grasps of one
-    object, through the strategy template's own code path (`minibatch_losses`):
-    Fine-tune against NI-WL-RM-KD (its buffer filled: 480 grasps over 12 objects, half
-    weakly half strongly learned; a previous model set, so the distillation term runs)
-    and ER (the same 480 grasps, one part). Goal: the NI step at most 2x Fine-tune's.
+    object, through the strategy template's own code path (`minibatch_losses` and the
+    step's callbacks, `before_backward` and `after_update`): Fine-tune against EWC and SI
+    (their penalty in use: a Fisher, an importance and an anchor set), ER (its buffer
+    filled: 480 grasps over 12 objects) and NI-WL-RM-KD (the same 480 grasps, half weakly
+    half strongly learned; a previous model set, so the distillation term runs). A step
+    processes the minibatch's grasps plus those it replays and distils; they are counted
+    by a hook on the model's forward. Goal: every strategy's step cost per processed
+    grasp at most 1.5x Fine-tune's; the cost per step is printed beside it.
 (b) the memory update after an experience: NI-WL-RM-KD's `update_memory` (learnability
     of every pool sample, weak / diverse strong selection) over a buffer of 10,000 grasps
     on 100 objects plus one experience of 60 training grasps. Goal: under 5 s. ER-RM's
@@ -20,7 +24,6 @@ encoding (canonical frame + point encoder) of the clouds a step encodes, and the
 kinematics of the grasps it poses. Steps and pieces are interleaved repetition by
 repetition, so that load on the machine falls on all alike.
 """
-
 from __future__ import annotations
 
 import argparse
@@ -48,7 +51,7 @@ from nicag.train import TrainConfig
 STEP_OBJECTS, STEP_PER_OBJECT = 12, 40  # the step's buffer: 480 grasps
 UPDATE_OBJECTS, UPDATE_PER_OBJECT = 100, 100  # the update's buffer: 10,000 grasps
 NEW_GRASPS = 60  # one experience's training split (the quick stream's)
-STEP_GOAL, UPDATE_GOAL = 2.0, 5.0
+STEP_GOAL, UPDATE_GOAL = 1.5, 5.0  # per processed grasp, against Fine-tune; seconds
 
 
 def primitive(k: int, rng: np.random.Generator) -> trimesh.Trimesh:
@@ -85,17 +88,45 @@ def fill(strategy, samples: SampleSet, names: list[str], two_parts: bool) -> Non
 
 
 def step_function(strategy, batch):
-    """The template's per-minibatch code path (Strategy._fit), without its callbacks."""
+    """The template's per-minibatch code path (Strategy._fit): the terms, the step and the
+    strategy's own step callbacks (SI's path integral); no plugins, no logging."""
     optimizer = torch.optim.Adam(strategy.model.parameters(), lr=strategy.config.lr, foreach=True)  # as _fit makes it
     strategy.model.train()
 
     def step():
         losses = strategy.minibatch_losses(batch)
         optimizer.zero_grad(set_to_none=True)
+        strategy.before_backward()
         sum(losses.values()).backward()
         optimizer.step()
+        strategy.after_update()
 
     return step
+
+
+def processed_grasps(strategy, step) -> int:
+    """The grasps one step puts through the strategy's own model (current, replayed and
+    distilled rows together; the frozen previous model's pass is not counted again)."""
+    rows = []
+    hook = strategy.model.register_forward_pre_hook(lambda module, args: rows.append(len(args[1].t)))
+    try:
+        step()
+    finally:
+        hook.remove()
+    return sum(rows)
+
+
+def set_penalty(strategy) -> None:
+    """Give EWC or SI the state of a strategy after its first experience: importances and
+    an anchor, so that its penalty (and SI's path integral) runs at every step."""
+    named = {n: p for n, p in strategy.model.named_parameters() if p.requires_grad}
+    importance = {n: torch.rand_like(p.detach()) for n, p in named.items()}
+    if hasattr(strategy, "ewc"):
+        strategy.ewc.consolidate(strategy.model, importance)
+    else:
+        strategy.si.omega, strategy.si.total = importance, dict(importance)
+        strategy.si.anchor = {n: p.detach().clone() for n, p in named.items()}
+        strategy.si.begin_experience(strategy.model)
 
 
 def timed_once(fn) -> float:
@@ -140,10 +171,13 @@ def main() -> None:
 
     # ---- (a) training steps ------------------------------------------------------------------
     strategies = {}
-    for name in ("finetune", "er", "ni-wl-rm-kd"):
-        s = make_strategy(name, copy.deepcopy(base), config, memory_size=len(small_buffer) if name != "finetune" else 0)
-        if name != "finetune":
+    for name in ("finetune", "ewc", "si", "er", "ni-wl-rm-kd"):
+        replays = name in ("er", "ni-wl-rm-kd")
+        s = make_strategy(name, copy.deepcopy(base), config, memory_size=len(small_buffer) if replays else 0)
+        if replays:
             fill(s, small_buffer, small_names, two_parts=(name == "ni-wl-rm-kd"))
+        elif name != "finetune":
+            set_penalty(s)
         if name == "ni-wl-rm-kd":
             s.previous = frozen_copy(s.model)
             terms = set(s.minibatch_losses(batch))  # the buffer and the previous model are in use
@@ -207,6 +241,7 @@ def main() -> None:
     for _ in range(3):  # warm-up
         for fn in timed.values():
             fn()
+    grasps = {name: processed_grasps(s, timed[f"step {name}"]) for name, s in strategies.items()}
     samples_ms = {key: [] for key in timed}
     for _ in range(reps):  # interleaved, so that load on the machine falls on every figure alike
         for key, fn in timed.items():
@@ -235,16 +270,17 @@ def main() -> None:
     print(f"(a) training step, batch {batch_size} of one object (one cloud); buffers of {len(small_buffer)} grasps over "
           f"{STEP_OBJECTS} objects; median of {reps} after 3 warm-up steps")
     print()
-    print("| strategy | step ms | vs Fine-tune | goal |")
-    print("|---|---:|---:|---|")
-    goals = {"finetune": "", "er": "(reference)", "ni-wl-rm-kd": f"at most {STEP_GOAL:.0f}x Fine-tune"}
-    labels = {"finetune": "Fine-tune", "er": "ER", "ni-wl-rm-kd": "NI-WL-RM-KD"}
+    print("| strategy | grasps a step | step ms | vs Fine-tune | ms per grasp | vs Fine-tune per grasp | goal |")
+    print("|---|---:|---:|---:|---:|---:|---|")
+    labels = {"finetune": "Fine-tune", "ewc": "EWC", "si": "SI", "er": "ER", "ni-wl-rm-kd": "NI-WL-RM-KD"}
+    ft_per_grasp = ft / grasps["finetune"]
     for name, step in step_ms.items():
-        ratio = step / ft
-        verdict = ""
-        if name == "ni-wl-rm-kd":
-            verdict = " - met" if ratio <= STEP_GOAL else " - NOT met"
-        print(f"| {labels[name]} | {step:.1f} | {ratio:.2f}x | {goals[name]}{verdict} |")
+        per_grasp = step / grasps[name]
+        ratio = per_grasp / ft_per_grasp
+        goal = "" if name == "finetune" else \
+            f"at most {STEP_GOAL}x per grasp - {'met' if ratio <= STEP_GOAL else 'NOT met'}"
+        print(f"| {labels[name]} | {grasps[name]} | {step:.1f} | {step / ft:.2f}x | {per_grasp:.3f} | {ratio:.2f}x "
+              f"| {goal} |")
     print()
     kinematics_cur = ms["pose current grad"] + ms["pose current"]
     kinematics_extra = 2 * (ms["pose half grad"] + ms["pose half"])

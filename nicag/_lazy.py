@@ -25,3 +25,13 @@ def lazy_attributes(package: str, exports: Mapping[str, str], namespace: dict,
         return sorted(set(namespace) | set(exports) | set(submodules))
 
     return __getattr__, __dir__
+
+
+def lazy_function(module: str, name: str) -> Callable:
+    """A function that imports `module` on its first call and calls its `name`."""
+
+    def call(*args, **kwargs):
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__qualname__ = call.__name__ = f"{name} (from {module}, imported on first call)"
+    return call

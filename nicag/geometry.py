@@ -10,6 +10,8 @@ import numpy as np
 from nicag.errors import URDFError
 from nicag.urdf import Geometry
 
+# a hand's surface points come in chunks of this many points that share one link
+SURFACE_CHUNK = 16
 CYLINDER_SECTIONS = 24
 SPHERE_SUBDIVISIONS = 2
 

@@ -11,11 +11,11 @@ from typing import Any, Mapping
 import numpy as np
 
 from nicag._fields import check_field_names
-from nicag.errors import HandSpecError, InputError
+from nicag.errors import HandSpecError, InputError, PluginError
+from nicag.geometry import SURFACE_CHUNK
 from nicag.urdf import MOVABLE_JOINT_TYPES, MissingGeometryError, UrdfInfo, read_urdf
 
 DEFAULT_SURFACE_POINTS = 1536
-SURFACE_CHUNK = 16
 UNIT_TOLERANCE = 1e-3  # how far from length 1 a given palm_normal may be
 
 
@@ -449,3 +449,12 @@ def load_hand(name_or_spec: "str | HandSpec | Hand") -> Hand:
     from nicag import plugins
 
     return Hand(plugins.load(plugins.HANDS, name_or_spec))
+
+
+def check_hand_plugin(spec, name: str) -> None:
+    """The check of a hand plugin (what its factory made) in the registry: a HandSpec that
+    agrees with its URDF; raises PluginError or the URDF's error."""
+    if not isinstance(spec, HandSpec):
+        raise PluginError(f"hand plugin {name!r} returned {type(spec).__name__}, not a nicag.HandSpec "
+                          f"(a hand plugin is a zero-argument callable returning one)")
+    spec.check_against_urdf()

@@ -13,9 +13,8 @@ import torch
 from torch import nn
 
 from nicag.errors import InputError, URDFError
-from nicag.geometry import sample_link_surfaces
+from nicag.geometry import SURFACE_CHUNK, sample_link_surfaces
 from nicag.grasp import Grasp
-from nicag.hand import SURFACE_CHUNK
 from nicag.rotations import make_transform, quat_to_matrix
 
 _REVOLUTE_AXES = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}

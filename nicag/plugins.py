@@ -22,28 +22,18 @@ OBJECT_SETS = "nicag.object_sets"
 SYNTHESIZERS = "nicag.synthesizers"
 
 
-def _validate_hand(obj: Any, name: str):
-    from nicag.hand import HandSpec
+# The registry knows group names and the shape of what each group's entry points name,
+# not the classes they make: the module that owns a group's type adds the check against
+# it (`set_validator`), e.g. nicag.hand for hands and nicag.cl for strategies.
 
-    if isinstance(obj, HandSpec):
-        spec = obj
-    elif callable(obj):
-        spec = obj()
-    else:
-        raise PluginError(f"hand plugin {name!r} must be a zero-argument callable returning a HandSpec")
-    if not isinstance(spec, HandSpec):
-        raise PluginError(f"hand plugin {name!r} returned {type(spec).__name__}, not a nicag.HandSpec")
-    spec.check_against_urdf()
-    return spec
+def _made_by_factory(obj: Any, name: str):
+    """A hand entry point names a zero-argument factory (or the value itself): its result."""
+    return obj() if callable(obj) else obj
 
 
-def _validate_strategy(obj: Any, name: str):
-    from nicag.cl.template import Strategy
-
+def _a_class(obj: Any, name: str):
     if not isinstance(obj, type):
         raise PluginError(f"strategy plugin {name!r} must be a class, got {type(obj).__name__}")
-    if not issubclass(obj, Strategy):
-        raise PluginError(f"strategy plugin {name!r} ({obj.__name__}) must subclass nicag.cl.Strategy")
     return obj
 
 
@@ -59,13 +49,15 @@ def _validate_synthesizer(obj: Any, name: str):
     return obj
 
 
-# group -> validator(obj, name) returning the usable object (for hands: the HandSpec)
+# group -> validator(obj, name) returning the usable object (for hands: what the factory makes)
 _VALIDATORS: dict[str, Callable[[Any, str], Any]] = {
-    HANDS: _validate_hand,
-    STRATEGIES: _validate_strategy,
+    HANDS: _made_by_factory,
+    STRATEGIES: _a_class,
     OBJECT_SETS: _validate_object_set,
     SYNTHESIZERS: _validate_synthesizer,
 }
+# group -> the owning module's check of the usable object, run after the group's validator
+_TYPE_CHECKS: dict[str, Callable[[Any, str], None]] = {}
 
 
 @dataclass(frozen=True)
@@ -99,8 +91,18 @@ _loaded: dict[tuple[str, str], Any] = {}
 
 
 def define_group(group: str, validator: Callable[[Any, str], Any]) -> None:
-    """Add a plugin group (used by nicag's own modules for object sets, synthesizers...)."""
+    """Add a plugin group: `validator(obj, name)` returns the usable object or raises."""
     _VALIDATORS[group] = validator
+
+
+def set_validator(group: str, check: Callable[[Any, str], None]) -> None:
+    """Check every usable object of `group` with `check(obj, name)` (raising on a bad
+    one), after the group's own validator. The module that owns the group's type calls
+    it when imported; plugins of the group loaded before are checked again on next use."""
+    group = resolve_group(group)
+    _TYPE_CHECKS[group] = check
+    for key in [key for key in _loaded if key[0] == group]:
+        del _loaded[key]
 
 
 def groups() -> tuple[str, ...]:
@@ -187,6 +189,8 @@ def load(group: str, name: str) -> Any:
     try:
         obj = source.load() if isinstance(source, metadata.EntryPoint) else source
         usable = _VALIDATORS[group](obj, name)
+        if group in _TYPE_CHECKS:
+            _TYPE_CHECKS[group](usable, name)
     except Exception as exc:
         raise PluginError(
             f"plugin {name!r} in {group} (distribution {info.distribution}) failed to load: "

@@ -162,8 +162,7 @@ def test_getting_started_has_the_readme_test_command():
 
 FOUNDATION_EXEMPT = {"nicag"}
 DATA = {"nicag.objects", "nicag.data"}
-ALGORITHM = {"nicag.cl", "nicag_plugins", "nicag.model", "nicag.losses", "nicag.metrics", "nicag.train",
-             "nicag.offline"}
+ALGORITHM = {"nicag.cl", "nicag_plugins", "nicag.model", "nicag.losses", "nicag.metrics", "nicag.train"}
 JUDGES = {"nicag.sim", "nicag.contact", "nicag.evaluate"}
 LOOP = {"nicag.run"}
 CLI = {"nicag.cli"}

@@ -63,7 +63,7 @@ def test_train_offline_is_the_offline_strategy_and_trains_what_train_model_train
 
     from nicag.data.storage import open_dataset
     from nicag.model import GraspCVAE, make_model_config
-    from nicag.offline import train_offline, union_samples
+    from nicag_plugins.offline import train_offline, union_samples
     from nicag.train import TRAIN_PRESETS, train_model
 
     data = small_dataset(dlr, tmp_path / "data")

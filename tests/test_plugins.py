@@ -44,9 +44,9 @@ def broken_plugins(tmp_path):
                 "returns_junk": "junk_hand:factory",
                 "dlr_hit2": "junk_hand:factory",  # clashes with the built-in
             },
-            "nicag.strategies": {"not_a_class": "junk_hand:factory"},
+            "nicag.strategies": {"not_a_class": "junk_hand:factory", "not_a_strategy": "junk_hand:NotAStrategy"},
         },
-        {"junk_hand": "def factory():\n    return 42\n"},
+        {"junk_hand": "def factory():\n    return 42\n\n\nclass NotAStrategy:\n    pass\n"},
     )
     yield root
     uninstall(root)
@@ -63,6 +63,11 @@ def test_broken_plugins_are_reported_and_do_not_block_others(broken_plugins):
         plugins.load("hands", "import_fails")
     strategies = {r.info.name: r for r in plugins.validate("strategies")}
     assert "must be a class" in strategies["not_a_class"].error
+    assert "(NotAStrategy) must subclass nicag.cl.Strategy" in strategies["not_a_strategy"].error
+    from nicag.cl import strategy_class
+
+    with pytest.raises(PluginError, match="NotAStrategy"):
+        strategy_class("not_a_strategy")
 
 
 def test_duplicate_names_raise_naming_both_distributions(broken_plugins):

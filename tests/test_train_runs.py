@@ -11,7 +11,7 @@ import pytest
 from nicag.cli.main import main
 from nicag.data.storage import new_manifest, validate_dataset, write_manifest
 from nicag.errors import InputError, JobError
-from nicag.offline import train_offline
+from nicag_plugins.offline import train_offline
 from test_offline import small_dataset
 
 

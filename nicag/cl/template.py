@@ -24,9 +24,10 @@ from typing import Any, Callable
 
 import torch
 
+from nicag import plugins
 from nicag.cl.access import StrategyView
 from nicag.cl.callbacks import CALLBACKS, CallbackError, callback_like_names, check_callback_name
-from nicag.errors import InputError
+from nicag.errors import InputError, PluginError
 from nicag.losses import model_loss
 from nicag.train import LoopHooks, TrainConfig, fit
 
@@ -287,15 +288,19 @@ class _StrategyHooks(LoopHooks):
 def make_strategy(name: str, model, config: TrainConfig | None = None, params=None, memory_size: int = 0,
                   seed: int = 0) -> Strategy:
     """The strategy registered as `name` in the nicag.strategies entry-point group."""
-    from nicag.plugins import STRATEGIES, load
-
-    cls = load(STRATEGIES, name)
+    cls = strategy_class(name)
     strategy = cls(model, config, params=params, memory_size=memory_size, seed=seed)
     strategy.name = name
     return strategy
 
 
 def strategy_class(name: str) -> type:
-    from nicag.plugins import STRATEGIES, load
+    """The class registered as `name` in nicag.strategies, checked to subclass Strategy."""
+    return plugins.load(plugins.STRATEGIES, name)
 
-    return load(STRATEGIES, name)
+
+def check_strategy_plugin(cls: type, name: str) -> None:
+    """The check of a strategy plugin in the registry: a subclass of Strategy."""
+    if not issubclass(cls, Strategy):
+        raise PluginError(f"strategy plugin {name!r} ({cls.__name__}) must subclass nicag.cl.Strategy")
+

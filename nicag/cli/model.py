@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
 def run_train(args) -> int:
     from pathlib import Path
 
-    from nicag.offline import train_offline
+    from nicag_plugins.offline import train_offline
 
     finished = (Path(args.out) / "summary.json").is_file()
     summary = train_offline(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed,

@@ -48,10 +48,8 @@ def convex_parts(
     `default_cache_dir()`) as one .npz per mesh and options, written atomically; a cache
     file that cannot be read is recomputed and replaced.
     """
-    from nicag.objects.core import GraspObject
-
-    if isinstance(mesh, GraspObject):
-        mesh = mesh.mesh
+    if not isinstance(mesh, trimesh.Trimesh):  # a GraspObject (its mesh); not imported: nicag.objects.core calls this
+        mesh = getattr(mesh, "mesh", mesh)
     if not isinstance(mesh, trimesh.Trimesh):
         raise InputError(f"convex_parts needs a trimesh.Trimesh or GraspObject, got {type(mesh).__name__}")
     if max_parts == 0 or max_parts < -1:

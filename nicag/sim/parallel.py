@@ -15,13 +15,13 @@ DEFAULT_CHUNK = 16
 _cached: dict = {}
 
 
-def _simulator(hand_spec, obj, config):
-    from nicag.sim.simulator import GraspSimulator
-
-    key = (hand_spec.name, _object_key(obj), config)
+def _simulator(simulator_class, hand_spec, obj, config):
+    """The worker's simulator; its class comes with the task (the caller's, so that this
+    module does not import nicag.sim.simulator, which calls it)."""
+    key = (simulator_class, hand_spec.name, _object_key(obj), config)
     if _cached.get("key") != key:
         _cached.clear()
-        _cached.update(key=key, simulator=GraspSimulator(hand_spec, obj, config))
+        _cached.update(key=key, simulator=simulator_class(hand_spec, obj, config))
     return _cached["simulator"]
 
 
@@ -32,8 +32,9 @@ def _object_key(obj) -> tuple:
     return (getattr(obj, "name", None), mesh.vertices.tobytes(), mesh.faces.tobytes())
 
 
-def _evaluate_chunk(hand_spec, obj, config, t, q, theta, stop_at_failure: bool):
-    return _simulator(hand_spec, obj, config).evaluate_arrays(t, q, theta, stop_at_failure=stop_at_failure)
+def _evaluate_chunk(simulator_class, hand_spec, obj, config, t, q, theta, stop_at_failure: bool):
+    return _simulator(simulator_class, hand_spec, obj, config).evaluate_arrays(t, q, theta,
+                                                                             stop_at_failure=stop_at_failure)
 
 
 def evaluate_chunks(simulator, t: np.ndarray, q: np.ndarray, theta: np.ndarray, workers: int | None, execution=None,
@@ -60,7 +61,7 @@ def evaluate_chunks(simulator, t: np.ndarray, q: np.ndarray, theta: np.ndarray, 
             while todo or running:
                 while todo and len(running) < backend.parallel:
                     s = todo.pop(0)
-                    running[backend.submit(_evaluate_chunk, spec, obj, config, t[s:s + chunk_size],
+                    running[backend.submit(_evaluate_chunk, type(simulator), spec, obj, config, t[s:s + chunk_size],
                                            q[s:s + chunk_size], theta[s:s + chunk_size], stop_at_failure)] = s
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:
