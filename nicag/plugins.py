@@ -9,10 +9,7 @@ and error; it never stops the others from loading.
 
 from __future__ import annotations
 
-import difflib
-from dataclasses import dataclass
-from importlib import metadata
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 from nicag.errors import DuplicatePluginError, PluginError, UnknownPluginError
 
@@ -60,8 +57,9 @@ _VALIDATORS: dict[str, Callable[[Any, str], Any]] = {
 _TYPE_CHECKS: dict[str, Callable[[Any, str], None]] = {}
 
 
-@dataclass(frozen=True)
-class PluginInfo:
+# named tuples, not dataclasses: `import nicag` imports this module, and dataclasses
+# would bring inspect and ast with it into every start of the command line
+class PluginInfo(NamedTuple):
     """One discovered plugin: where it comes from, before it is loaded."""
 
     group: str
@@ -73,8 +71,7 @@ class PluginInfo:
         return f"{self.name} ({self.value}, from {self.distribution})"
 
 
-@dataclass(frozen=True)
-class PluginReport:
+class PluginReport(NamedTuple):
     """The outcome of loading one plugin."""
 
     info: PluginInfo
@@ -126,6 +123,8 @@ def refresh() -> None:
 def _entry_points(group: str) -> dict[str, list[tuple[PluginInfo, Any]]]:
     if group not in _discovered:
         found: dict[str, list[tuple[PluginInfo, Any]]] = {}
+        from importlib import metadata  # here, not at the top: `import nicag` (which imports this) stays fast
+
         for ep in metadata.entry_points(group=group):
             dist = ep.dist.name if getattr(ep, "dist", None) is not None else "<unknown>"
             info = PluginInfo(group, ep.name, ep.value, dist)
@@ -175,6 +174,8 @@ def load(group: str, name: str) -> Any:
         entries.append(_registered[group][name])
     if not entries:
         known = names(group)
+        import difflib
+
         close = difflib.get_close_matches(name, known, n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise UnknownPluginError(
@@ -187,6 +188,8 @@ def load(group: str, name: str) -> Any:
         )
     info, source = entries[0]
     try:
+        from importlib import metadata  # imported already by _entry_points
+
         obj = source.load() if isinstance(source, metadata.EntryPoint) else source
         usable = _VALIDATORS[group](obj, name)
         if group in _TYPE_CHECKS:
