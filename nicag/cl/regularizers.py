@@ -6,8 +6,9 @@ gradient of the grasp loss; the importance accumulates, F <- F + F_i, and the an
 to the weights just learned. The penalty is s * lambda * sum F (w - w*)^2.
 - `fisher="per_sample"` (the original's empirical Fisher): the gradient of each sample's
   loss, squared, averaged over the samples. `fisher="minibatch"` (Avalanche): the
-  gradient of each minibatch's mean loss, squared, averaged over the minibatches; it
-  holds about 1/B of the per-sample value's variance part, so it depends on the batch size.
+  gradient of each minibatch's mean loss, squared, averaged over the minibatches: the
+  squared mean gradient plus only 1/B of the per-sample variance, so it depends on the
+  batch size B.
 - `half=True` (the original): s = 1/2. `half=False` (Avalanche): s = 1.
 
 SI (Zenke et al. 2017): per step, path += -g * delta_w; after the experience,
