@@ -9,10 +9,7 @@ and error; it never stops the others from loading.
 
 from __future__ import annotations
 
-import difflib
-from dataclasses import dataclass
-from importlib import metadata
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 from nicag.errors import DuplicatePluginError, PluginError, UnknownPluginError
 
@@ -22,28 +19,18 @@ OBJECT_SETS = "nicag.object_sets"
 SYNTHESIZERS = "nicag.synthesizers"
 
 
-def _validate_hand(obj: Any, name: str):
-    from nicag.hand import HandSpec
+# The registry knows group names and the shape of what each group's entry points name,
+# not the classes they make: the module that owns a group's type adds the check against
+# it (`set_validator`), e.g. nicag.hand for hands and nicag.cl for strategies.
 
-    if isinstance(obj, HandSpec):
-        spec = obj
-    elif callable(obj):
-        spec = obj()
-    else:
-        raise PluginError(f"hand plugin {name!r} must be a zero-argument callable returning a HandSpec")
-    if not isinstance(spec, HandSpec):
-        raise PluginError(f"hand plugin {name!r} returned {type(spec).__name__}, not a nicag.HandSpec")
-    spec.check_against_urdf()
-    return spec
+def _made_by_factory(obj: Any, name: str):
+    """A hand entry point names a zero-argument factory (or the value itself): its result."""
+    return obj() if callable(obj) else obj
 
 
-def _validate_strategy(obj: Any, name: str):
-    from nicag.cl.template import Strategy
-
+def _a_class(obj: Any, name: str):
     if not isinstance(obj, type):
         raise PluginError(f"strategy plugin {name!r} must be a class, got {type(obj).__name__}")
-    if not issubclass(obj, Strategy):
-        raise PluginError(f"strategy plugin {name!r} ({obj.__name__}) must subclass nicag.cl.Strategy")
     return obj
 
 
@@ -59,17 +46,20 @@ def _validate_synthesizer(obj: Any, name: str):
     return obj
 
 
-# group -> validator(obj, name) returning the usable object (for hands: the HandSpec)
+# group -> validator(obj, name) returning the usable object (for hands: what the factory makes)
 _VALIDATORS: dict[str, Callable[[Any, str], Any]] = {
-    HANDS: _validate_hand,
-    STRATEGIES: _validate_strategy,
+    HANDS: _made_by_factory,
+    STRATEGIES: _a_class,
     OBJECT_SETS: _validate_object_set,
     SYNTHESIZERS: _validate_synthesizer,
 }
+# group -> the owning module's check of the usable object, run after the group's validator
+_TYPE_CHECKS: dict[str, Callable[[Any, str], None]] = {}
 
 
-@dataclass(frozen=True)
-class PluginInfo:
+# named tuples, not dataclasses: `import nicag` imports this module, and dataclasses
+# would bring inspect and ast with it into every start of the command line
+class PluginInfo(NamedTuple):
     """One discovered plugin: where it comes from, before it is loaded."""
 
     group: str
@@ -81,8 +71,7 @@ class PluginInfo:
         return f"{self.name} ({self.value}, from {self.distribution})"
 
 
-@dataclass(frozen=True)
-class PluginReport:
+class PluginReport(NamedTuple):
     """The outcome of loading one plugin."""
 
     info: PluginInfo
@@ -99,8 +88,18 @@ _loaded: dict[tuple[str, str], Any] = {}
 
 
 def define_group(group: str, validator: Callable[[Any, str], Any]) -> None:
-    """Add a plugin group (used by nicag's own modules for object sets, synthesizers...)."""
+    """Add a plugin group: `validator(obj, name)` returns the usable object or raises."""
     _VALIDATORS[group] = validator
+
+
+def set_validator(group: str, check: Callable[[Any, str], None]) -> None:
+    """Check every usable object of `group` with `check(obj, name)` (raising on a bad
+    one), after the group's own validator. The module that owns the group's type calls
+    it when imported; plugins of the group loaded before are checked again on next use."""
+    group = resolve_group(group)
+    _TYPE_CHECKS[group] = check
+    for key in [key for key in _loaded if key[0] == group]:
+        del _loaded[key]
 
 
 def groups() -> tuple[str, ...]:
@@ -124,6 +123,8 @@ def refresh() -> None:
 def _entry_points(group: str) -> dict[str, list[tuple[PluginInfo, Any]]]:
     if group not in _discovered:
         found: dict[str, list[tuple[PluginInfo, Any]]] = {}
+        from importlib import metadata  # here, not at the top: `import nicag` (which imports this) stays fast
+
         for ep in metadata.entry_points(group=group):
             dist = ep.dist.name if getattr(ep, "dist", None) is not None else "<unknown>"
             info = PluginInfo(group, ep.name, ep.value, dist)
@@ -173,6 +174,8 @@ def load(group: str, name: str) -> Any:
         entries.append(_registered[group][name])
     if not entries:
         known = names(group)
+        import difflib
+
         close = difflib.get_close_matches(name, known, n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise UnknownPluginError(
@@ -185,8 +188,12 @@ def load(group: str, name: str) -> Any:
         )
     info, source = entries[0]
     try:
+        from importlib import metadata  # imported already by _entry_points
+
         obj = source.load() if isinstance(source, metadata.EntryPoint) else source
         usable = _VALIDATORS[group](obj, name)
+        if group in _TYPE_CHECKS:
+            _TYPE_CHECKS[group](usable, name)
     except Exception as exc:
         raise PluginError(
             f"plugin {name!r} in {group} (distribution {info.distribution}) failed to load: "
