@@ -107,7 +107,7 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     from nicag.data.errors import DatasetError
     from nicag.model import GraspCVAE, make_model_config, save_checkpoint
     from nicag.plotting import plot_training_curves
-    from nicag.train import evaluate_loss, stalled
+    from nicag.train import MEAN_GRASP_SHARE, best_record, evaluate_loss, stalled
 
     summary_path = run / "summary.json"
     hand = dataset.hand()
@@ -141,10 +141,14 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
         "test_loss_per_experience": per_object,
         "train_config": {k: v for k, v in config.to_dict().items()},
     }
+    best = best_record(history)
+    summary["left_mean_grasp"] = not stalled(history)
     if stalled(history):
-        summary["warning"] = (f"training never got below half of its first validation loss "
-                              f"({history[0].get('val_total', history[0]['train_loss']):.1f}): the model stayed near "
-                              f"the mean grasp; train again with another --seed")
+        summary["warning"] = (f"training ended at the mean grasp: its best validation reconstruction loss "
+                              f"({best['val_total'] - best.get('val_kl', 0.0):.1f}) is above "
+                              f"{MEAN_GRASP_SHARE:g} x the loss of predicting each object's mean grasp "
+                              f"({best.get('val_baseline', float('nan')):.1f}); train again with another --seed "
+                              f"or more data")
     save_checkpoint(model, run / "model.pt", extra={"history": history, "summary": summary})
     plot_training_curves(history, run / "loss.png", title=f"IID-Offline on {Path(data_dir).name}")
     write_text_atomic(summary_path, json.dumps(summary, indent=2))

@@ -302,18 +302,28 @@ def test_training_augments_batches_but_not_validation(dlr):
     assert runs[0][1][0]["train_loss"] != runs[1][1][0]["train_loss"]  # the batches were turned
     # validation saw the untouched samples: the best epoch's record is the restored model's loss on them
     model, history = runs[0]
-    best = min(r["val_total"] for r in history)
+    from nicag.train import best_record
+
+    best = best_record(history)["val_total"]
     kin = dlr.kinematics(dtype=torch.float32)
     assert abs(float(evaluate_loss(model, kin, samples).total.mean()) - best) < 1e-3 * best
 
 
-def test_stalled_flags_a_run_that_stayed_near_its_first_loss():
+def test_stalled_reads_the_best_epochs_record_against_its_mean_grasp_baseline():
     from nicag.train import stalled
 
-    learned = [{"train_loss": 400.0, "val_total": 380.0}, {"train_loss": 90.0, "val_total": 60.0}]
-    stuck = [{"train_loss": 400.0, "val_total": 380.0}, {"train_loss": 350.0, "val_total": 345.0}]
+    def record(val_total, baseline=500.0, monitored=None):
+        return {"train_loss": val_total, "val_total": val_total, "val_kl": 0.0, "val_baseline": baseline,
+                "monitored": val_total if monitored is None else monitored}
+
+    learned = [record(520.0), record(200.0)]  # the best epoch at 0.4 of the baseline
+    stuck = [record(520.0), record(450.0)]  # 0.9 of it
     assert not stalled(learned) and stalled(stuck) and not stalled([])
-    assert stalled([{"train_loss": 10.0}, {"train_loss": 9.0}])  # without validation, the training loss
+    # the best epoch is the one training kept (lowest monitored), even where val_total is lower elsewhere
+    assert stalled([record(200.0, monitored=900.0), record(450.0, monitored=460.0)])
+    # without validation, the training loss against the training set's baseline
+    assert stalled([{"train_loss": 480.0, "train_baseline": 500.0}])
+    assert not stalled([{"train_loss": 100.0, "train_baseline": 500.0}])
 
 
 def test_the_point_encoder_pools_the_same_with_and_without_gradients(dlr):

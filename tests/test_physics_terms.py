@@ -191,3 +191,50 @@ def test_the_terms_work_on_every_registered_hand(hand):
     assert all(torch.isfinite(v) for v in losses.values())
     sum(losses.values()).backward()
     assert model.decoder[-1].weight.grad.abs().sum() > 0
+
+
+def _one_object_samples(hand, n=12):
+    mesh = trimesh.creation.cylinder(radius=0.03, height=0.1)
+    cloud = torch.tensor(trimesh.sample.sample_surface_even(mesh, 300, seed=0)[0], dtype=torch.float32)
+    return SampleSet(cloud[None], torch.zeros(n, dtype=torch.long), random_grasps(hand, n))
+
+
+def _mean_grasp_model(hand, samples):
+    """A GraspCVAE whose decoder gives the samples' mean grasp whatever its input."""
+    from nicag.losses import mean_grasps
+
+    model = GraspCVAE(hand, TINY)
+    mean = mean_grasps(samples)
+    with torch.no_grad():
+        _, frames = model._condition(samples.points, None)
+        vector = model.grasp_vector(mean, frames)[0]
+        joints = ((vector[9:] + 1) / 2).clamp(1e-4, 1 - 1e-4)
+        raw = torch.cat([vector[:9], torch.log(joints / (1 - joints))])
+        last = model.decoder[-1]
+        last.weight.zero_()
+        last.bias.copy_(raw)
+    return model
+
+
+def test_the_mean_grasp_detector_flags_a_model_at_the_mean_grasp_and_not_one_that_learned(dlr):
+    from nicag.losses import mean_grasp_loss
+    from nicag.model.physics import OFF
+    from nicag.train import TrainConfig, at_mean_grasp, evaluate_loss, stalled, train_model
+
+    samples = _one_object_samples(dlr)
+    kin = dlr.kinematics(dtype=torch.float32)
+    baseline = float(mean_grasp_loss(kin, samples).mean())
+    at_mean = _mean_grasp_model(dlr, samples)
+    terms = evaluate_loss(at_mean, kin, samples)
+    recon = float((terms.total - terms.kl).mean())
+    assert math.isclose(recon, baseline, rel_tol=1e-3)  # the mean grasp's own loss: exactly the baseline
+    assert at_mean_grasp({"val_total": recon + 1.0, "val_kl": 1.0, "val_baseline": baseline})
+
+    torch.manual_seed(0)
+    learner = GraspCVAE(dlr, TINY)
+    history = train_model(learner, samples, samples, TrainConfig(epochs=150, batch_size=12, physics=OFF, seed=0),
+                          progress=False)
+    assert history[0]["at_mean_grasp"] or history[0]["val_total"] > 0.8 * baseline
+    assert not stalled(history), [round(r["val_total"] / baseline, 2) for r in history[::10]]
+    assert not history[-1]["at_mean_grasp"]
+    assert all(r["val_baseline"] == pytest.approx(baseline, rel=1e-5) for r in history)

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from nicag.errors import InputError
+from nicag.train import stalled
 
 CHECKPOINT_FORMAT = "nicag-bench-cell"
 ROTATION_SEED = 7919  # the test sets' random rotations: one per object and bench seed
@@ -118,6 +119,7 @@ def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset="quic
             log["experience_seconds"].append(spent)
             log["wall_seconds"] += spent
             log["epochs"].append(len(strategy.history))
+            log.setdefault("at_mean_grasp", []).append(stalled(strategy.history))
             sets = stream.test_sets(upto=i)
             for j, samples in enumerate(sets):
                 if j not in tests:

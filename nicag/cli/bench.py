@@ -90,5 +90,9 @@ def run_bench_command(args) -> int:
         forgetting = "n/a" if row["f_plain_mean"] is None else f"{row['f_plain_mean']:.3f}"
         print(f"  {row['name']:<12} buffer {row['buffer'] or '-':>5}  mAL {row['mal_plain_mean']:.3f}  "
               f"F {forgetting}  ({row['runs']} runs)")
+    ended = [flag for cell in out["cells"] for flag in cell.get("at_mean_grasp", [])]
+    if any(ended):
+        print(f"  {sum(ended)} of {len(ended)} trainings ended at the mean grasp (at_mean_grasp in each cell's "
+              f"result.json)")
     print("wrote " + ", ".join(sorted({p.rsplit('/', 1)[-1] for p in out["files"]})))
     return 0

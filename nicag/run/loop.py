@@ -28,6 +28,7 @@ import torch
 from nicag.errors import InputError
 from nicag.folder_lock import folder_contents, holds_folder
 from nicag.run.presets import RunPreset, run_preset
+from nicag.train import MEAN_GRASP_SHARE, stalled
 
 CHECKPOINT_FORMAT = "nicag-run-checkpoint"
 CHECKPOINTS = "checkpoints"
@@ -461,6 +462,10 @@ class ClosedLoop:
             bar.close()
         seconds = time.perf_counter() - start
         epochs = len(strategy.history)
+        at_mean = stalled(strategy.history)
+        if at_mean:
+            self.say(f"experience {k + 1} ({item['object']}): training ended at the mean grasp (its validation "
+                     f"loss did not get below {MEAN_GRASP_SHARE:g} x the mean grasp's)")
         losses = [mean_loss(model, strategy.kinematics, s, config.weights) for s in stream.test_sets(upto=k)]
         buffer = io.BytesIO()
         torch.save(model.state_dict(), buffer)
@@ -488,6 +493,7 @@ class ClosedLoop:
             "experience": k, "key": key, "object": item["object"], "round": item["round"],
             "train_seconds": round(seconds, 3), "epochs": epochs,
             "best_val_loss": min((h["val_total"] for h in strategy.history if "val_total" in h), default=None),
+            "at_mean_grasp": at_mean,
             "test_losses": losses,
             "seen": {n: judged[n] for n in seen},
             "unseen": {o.name: judged[o.name] for o in setup.unseen},

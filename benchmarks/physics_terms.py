@@ -1,0 +1,143 @@
+"""The grasp model's training terms (nicag.model.physics): a sweep and an ablation on one
+dataset, every model judged the same way, side by side in one run.
+
+    python benchmarks/physics_terms.py --data DATA --out DIR [--configs off default no_contact ...]
+                                       [-n 10] [--unseen 8] [--epochs E] [--seed 0]
+
+Each configuration trains the IID-Offline model (`nicag train`'s quick preset: the union
+of the dataset's train splits, validation on the union of its val splits) with the
+training terms weighted as named below, into DIR/<config>/model.pt (a model already there
+is judged, not trained again), then draws n grasps per object on the dataset's seen
+objects and on unseen adversarial ones and judges them under the headline success test,
+the paper's reading beside it:
+
+- own: `generate_grasps` as `nicag generate` draws them (5 codes per grasp, the draws of
+  lowest grasp energy kept);
+- every draw: one code per grasp, nothing selected;
+- refined: the own grasps after `nicag.refine.refine_grasps`;
+- random wrist refined: random wrist poses around the object after the same refinement
+  (the floor that shows what the model adds).
+
+The validation columns: the reconstruction loss of the best epoch (val_total, the L of the
+paper's tables), the mean-grasp baseline, and whether training left the mean grasp.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+CONFIGS = {
+    "off": {"hand_in_object": 0.0, "object_in_hand": 0.0, "contact": 0.0, "self_penetration": 0.0,
+            "joint_limits": 0.0, "prior_draws": 0},
+    "default": {},
+    "no_hand_in_object": {"hand_in_object": 0.0},
+    "no_object_in_hand": {"object_in_hand": 0.0},
+    "no_contact": {"contact": 0.0},
+    "no_self_penetration": {"self_penetration": 0.0},
+    "no_prior": {"prior_draws": 0},
+    "pen_x3": {"hand_in_object": 300.0, "object_in_hand": 30.0},
+    "pen_div3": {"hand_in_object": 33.0, "object_in_hand": 3.3},
+}
+
+
+def train(dataset, folder: Path, name: str, epochs: int | None, seed: int):
+    from nicag.model import GraspCVAE, load_checkpoint, make_model_config, save_checkpoint
+    from nicag.model.physics import PhysicsWeights
+    from nicag.train import TRAIN_PRESETS, train_model
+    from nicag_plugins.offline import union_samples
+
+    path = folder / name / "model.pt"
+    if path.exists():
+        model = load_checkpoint(path)
+        return model, model.checkpoint_extra["history"]
+    config = dataclasses.replace(TRAIN_PRESETS["quick"], seed=seed,
+                                 physics=PhysicsWeights(**CONFIGS[name]))
+    if epochs:
+        config = dataclasses.replace(config, epochs=epochs)
+    torch.manual_seed(seed)
+    model = GraspCVAE(dataset.hand(), make_model_config("quick", num_points=dataset.points or 1024))
+    started = time.perf_counter()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    (path.parent / "log.jsonl").unlink(missing_ok=True)
+    history = train_model(model, union_samples(dataset, "train"), union_samples(dataset, "val"), config,
+                          log_path=path.parent / "log.jsonl", progress=False)
+    save_checkpoint(model, path, extra={"history": history, "seconds": time.perf_counter() - started})
+    return model, history
+
+
+def judge(model, hand, objects, n, seed, sim_config):
+    from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
+    from nicag.model.generate import generate_grasps
+    from nicag.refine import refine_grasps
+
+    rows = {"own": [], "every draw": [], "refined": [], "random wrist refined": []}
+    for k, obj in enumerate(objects):
+        own = generate_grasps(model, obj, n=n, seed=seed + k)
+        rows["own"].append(evaluate_grasps(hand, obj, own, sim_config=sim_config))
+        rows["every draw"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k, oversample=1),
+                                                  sim_config=sim_config))
+        rows["refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, own, seed=seed + k),
+                                               sim_config=sim_config))
+        wrists = random_wrist_grasps(hand, obj, n, seed=seed + k)
+        rows["random wrist refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, wrists, seed=seed + k),
+                                                            sim_config=sim_config))
+    return {name: summarize(q) for name, q in rows.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--configs", nargs="+", default=["off", "default"], choices=list(CONFIGS))
+    parser.add_argument("-n", type=int, default=10, help="grasps per object")
+    parser.add_argument("--unseen", type=int, default=8, help="adversarial objects to test on")
+    parser.add_argument("--epochs", type=int, help="override the quick preset's epochs")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-judge", action="store_true", help="train only")
+    args = parser.parse_args()
+
+    from nicag.data.storage import open_dataset
+    from nicag.objects import load_object_set
+    from nicag.sim import with_rules
+    from nicag.train import best_record
+
+    dataset = open_dataset(args.data)
+    sim_config = with_rules(dataset.sim_config(), "headline")
+    hand = dataset.hand()
+    seen = [dataset.experience(name).object() for name in dataset.order]
+    unseen = list(load_object_set("adversarial", n=args.unseen, seed=args.seed + 1))
+    out = Path(args.out)
+    for name in args.configs:
+        start = time.perf_counter()
+        model, history = train(dataset, out, name, args.epochs, args.seed)
+        best = best_record(history)
+        line = {"config": name, "weights": CONFIGS[name], "epochs": len(history),
+                "best_epoch": best["epoch"], "val_total": best["val_total"], "val_kl": best["val_kl"],
+                "val_baseline": best["val_baseline"], "at_mean_grasp": best["at_mean_grasp"],
+                **{k: v for k, v in best.items() if k.startswith("val_") and k not in ("val_total", "val_kl")}}
+        if not args.no_judge:
+            line["seen"] = judge(model, hand, seen, args.n, args.seed, sim_config)
+            line["unseen"] = judge(model, hand, unseen, args.n, args.seed, sim_config)
+        line["seconds"] = time.perf_counter() - start
+        (out / name / "result.json").write_text(json.dumps(line, indent=1))
+        print(f"== {name}: {len(history)} epochs, best {best['epoch']}, val L {best['val_total']:.1f} "
+              f"(baseline {best['val_baseline']:.1f}, at mean grasp: {best['at_mean_grasp']})", flush=True)
+        for split in ("seen", "unseen"):
+            for row, s in line.get(split, {}).items():
+                print(f"{split:<7}{row:<22} SR {100 * s['success_rate']:5.1f}  paper SR {100 * s['paper_success_rate']:5.1f}"
+                      f"  dirs {s['directions_held']:.2f}  depth {s['penetration_depth_cm']:.2f} cm"
+                      f"  volume {s['penetration_volume_cm3']:.2f} cm3  fails {s['reasons']}", flush=True)
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(1)
+    main()
