@@ -164,9 +164,11 @@ class HandSpec:
         """A spec with defaults read from the URDF; any field can be overridden by keyword.
 
         Defaults: joints in file order (revolute and prismatic), their limits, effort,
-        velocity and damping, couplings from <mimic> tags, every link with collision
-        geometry (visual geometry when the URDF has no collision shapes), leaf links as
-        fingertips.
+        velocity and damping, couplings from <mimic> tags (a mimic of a mimic is followed
+        to the free joint that drives both), every link with collision
+        geometry (visual geometry when the URDF has no collision shapes), and as fingertips
+        the leaf links that end a finger (`UrdfInfo.fingertip_links`: reached through a
+        movable joint; frames fixed to the palm are not fingers).
         """
         info = read_urdf(path)
         check_field_names(cls, overrides, exclude=("name", "urdf"), error=HandSpecError)
@@ -176,7 +178,6 @@ class HandSpec:
         if missing:
             raise HandSpecError(f"{info.path}: no movable joint named {', '.join(map(repr, missing))}")
         joints = [movable[j] for j in joint_names]
-        parents = {j.parent for j in info.joints}
         fields: dict[str, Any] = {
             "joint_names": joint_names,
             "lower": [j.lower for j in joints],
@@ -184,9 +185,9 @@ class HandSpec:
             "effort": [j.effort for j in joints],
             "velocity": [j.velocity for j in joints],
             "damping": [j.damping for j in joints],
-            "couplings": [Coupling(j.name, *j.mimic) for j in joints if j.mimic],
+            "couplings": _mimic_couplings(info, joints),
             "geometry_links": [link for link in info.links if info.geometry[link]],
-            "fingertip_links": [link for link in info.links if link not in parents and link != info.root_link],
+            "fingertip_links": info.fingertip_links,
         }
         fields.update(overrides)
         spec = cls(name=name or info.robot_name, urdf=info.path, **fields)
@@ -257,15 +258,17 @@ class Hand:
         """{URDF link: its finger, or None for the palm}.
 
         A finger is a chain of links that carries exactly one fingertip
-        (`spec.fingertip_links`, else the leaf links), up to the link where chains branch;
-        it is named by the topmost movable joint of that chain (the link's name when the
-        chain has none). Links that carry several fingertips (the palm, and a wrist or
-        slider above it) or none (a frame on the palm) are None.
+        (`spec.fingertip_links`, else `UrdfInfo.fingertip_links`), up to the link where
+        chains branch; it is named by the topmost movable joint of that chain (the link's
+        name when the chain has none). The palm is never a finger of its own: links reached
+        from the root through fixed joints only (`UrdfInfo.palm_links`), links that carry
+        several fingertips (the palm, and a wrist or slider above it) are None; a link that
+        carries none (a sensor frame) belongs to the finger of the link it hangs from.
         """
         info = self.urdf_info
         parent = {j.child: j for j in info.joints}
-        has_child = {j.parent for j in info.joints}
-        tips = self.spec.fingertip_links or tuple(link for link in info.links if link not in has_child)
+        palm = set(info.palm_links)
+        tips = self.spec.fingertip_links or info.fingertip_links
         carried: dict[str, set] = {link: set() for link in info.links}
         for tip in tips:
             link = tip
@@ -276,10 +279,12 @@ class Hand:
                 link = parent[link].parent
 
         def finger(link):
-            if len(carried[link]) != 1:
+            while link in parent and not carried[link] and link not in palm:
+                link = parent[link].parent  # a frame on a finger link (a sensor) goes with that finger
+            if link in palm or len(carried[link]) != 1:
                 return None
             name = link
-            while link in parent and len(carried[parent[link].parent]) == 1:
+            while link in parent and len(carried[parent[link].parent]) == 1 and parent[link].parent not in palm:
                 joint = parent[link]
                 if joint.type != "fixed":
                     name = joint.name
@@ -427,6 +432,26 @@ class Hand:
             raise InputError(f"a hand mesh is made for one grasp, got a batch of shape {tuple(grasp.batch_shape)}")
         self.check_theta(grasp.theta, "grasp theta")
         return grasp[0] if grasp.batch_shape else grasp
+
+
+def _mimic_couplings(info: UrdfInfo, joints) -> list:
+    """Couplings from the <mimic> tags of `joints`, each expressed in the free joint at the
+    end of its mimic chain (follower = m1 * (m2 * free + o2) + o1)."""
+    by_name = {j.name: j for j in info.movable_joints}
+    couplings = []
+    for joint in joints:
+        if not joint.mimic:
+            continue
+        source, multiplier, offset = joint.mimic
+        seen = [joint.name]
+        while by_name[source].mimic:
+            if source in seen:
+                raise HandSpecError(f"{info.path}: the <mimic> tags of joints {', '.join(seen)} form a cycle")
+            seen.append(source)
+            source, m, o = by_name[source].mimic
+            multiplier, offset = multiplier * m, multiplier * o + offset
+        couplings.append(Coupling(joint.name, source, multiplier, offset))
+    return couplings
 
 
 def _area_centroid(meshes) -> np.ndarray:

@@ -79,6 +79,57 @@ class UrdfInfo:
                 return j
         raise URDFError(f"{self.path}: no joint named {name!r}")
 
+    def chain(self, link: str) -> tuple[JointInfo, ...]:
+        """The joints from the root link down to `link`, root first."""
+        parent = {j.child: j for j in self.joints}
+        out = []
+        while link in parent:
+            out.append(parent[link])
+            link = parent[link].parent
+        return tuple(reversed(out))
+
+    @property
+    def palm_links(self) -> tuple[str, ...]:
+        """Links reached from the root through fixed joints only (the root among them): the
+        palm and the frames fixed to it. None of them moves with a finger."""
+        return tuple(link for link in self.links
+                     if all(j.type not in MOVABLE_JOINT_TYPES for j in self.chain(link)))
+
+    @property
+    def fingertip_links(self) -> tuple[str, ...]:
+        """The leaf links that end a finger, in file order.
+
+        A leaf counts when it is reached through at least one movable joint (a frame fixed
+        to the palm is no finger) and no other leaf goes through all of its movable joints
+        and more (a frame on a finger's inner link is no fingertip). Of leaves behind the
+        same movable joints (a tip frame beside a sensor frame on the distal link) the one
+        farthest from the last movable joint counts, the first in file order on a tie.
+        """
+        has_child = {j.parent for j in self.joints}
+        movable = {}
+        offset = {}
+        for link in self.links:
+            if link in has_child:
+                continue
+            chain = self.chain(link)
+            moving = tuple(j.name for j in chain if j.type in MOVABLE_JOINT_TYPES)
+            if not moving:
+                continue
+            pose = np.eye(4)
+            for j in reversed(chain):
+                if j.type in MOVABLE_JOINT_TYPES:
+                    break
+                pose = j.origin @ pose
+            movable[link], offset[link] = moving, float(np.linalg.norm(pose[:3, 3]))
+        inner = {link for link, joints in movable.items()
+                 if any(len(other) > len(joints) and other[:len(joints)] == joints for other in movable.values())}
+        best: dict[tuple, str] = {}
+        for link, joints in movable.items():
+            if link not in inner and (joints not in best or offset[link] > offset[best[joints]] + 1e-12):
+                best[joints] = link
+        chosen = set(best.values())
+        return tuple(link for link in self.links if link in chosen)
+
 
 def _floats(text: str | None, n: int, what: str, path: Path, default: tuple[float, ...]) -> tuple[float, ...]:
     if text is None:

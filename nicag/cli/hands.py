@@ -10,7 +10,7 @@ def add_parser(sub) -> None:
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
     actions.add_parser("list", help="names of registered hands").set_defaults(run=run_list)
-    show = actions.add_parser("show", help="joints, limits, couplings and fingertips of a hand")
+    show = actions.add_parser("show", help="joints, limits, couplings, fingers, palm, approach and aperture of a hand")
     show.add_argument("name", help="a registered hand name or a URDF path")
     show.add_argument("--render", metavar="PNG", help="also draw the hand open and closed into this PNG")
     show.set_defaults(run=run_show)
@@ -48,9 +48,45 @@ def run_show(args) -> int:
         for link, a, b in zip(spec.fingertip_links, *tips):
             fmt = lambda p: "({:7.1f} {:7.1f} {:7.1f})".format(*(p * 1000).tolist())  # noqa: E731
             print(f"{link:<16}{fmt(a):>28}{fmt(b):>30}")
+    _print_understanding(hand)
     if args.render:
         from nicag.plotting import render_hand_poses
 
         path = render_hand_poses(hand, {"open (pregrasp)": spec.pregrasp, "closed": spec.closed}, args.render)
         print(f"wrote {path}")
     return 0
+
+
+def _print_understanding(hand) -> None:
+    """What the toolkit made of the hand, each part with the input that overrides it."""
+    import numpy as np
+
+    from nicag.data.hand_frames import hand_frames
+    from nicag.errors import HandSpecError
+    from nicag.hand_aperture import open_aperture
+
+    spec = hand.spec
+    frames = hand_frames(hand)
+    tip_of = {hand.link_fingers[link]: link for link in spec.fingertip_links}
+    print(f"fingers: {len(tip_of)} (override: HandSpec fingertip_links)")
+    for finger, joints in frames.fingers.items():
+        if finger is not None:
+            names = ", ".join(spec.joint_names[k] for k in joints)
+            print(f"  {finger:<16}fingertip {tip_of.get(finger, '-'):<16}joints {names}")
+    palm = [link for link, finger in hand.link_fingers.items() if finger is None]
+    print(f"palm frame: {hand.urdf_info.root_link} (the URDF's root link: theta, approach and fingertips are given "
+          f"in it); palm links: {', '.join(palm)} (the links of no finger; they follow from fingertip_links)")
+    if None in frames.fingers:
+        print(f"  palm's own joints: {', '.join(spec.joint_names[k] for k in frames.fingers[None])}")
+    given = spec.metadata.get("palm_normal") is not None
+    print(f"approach: ({' '.join(f'{v + 0.0:.3f}' for v in np.round(frames.approach, 3))}) "
+          f"{'as given by' if given else 'from the palm to the closed fingertips; override:'} metadata palm_normal")
+    try:
+        aperture = open_aperture(hand)
+    except HandSpecError as exc:
+        print(f"open aperture: none ({exc})")
+        return
+    print(f"open aperture: {aperture.diameter * 100:.1f} cm, the largest sphere between {aperture.opposing} and "
+          f"{', '.join(aperture.others)} at the pregrasp, centred at "
+          f"({' '.join(f'{v:.1f}' for v in np.asarray(aperture.centre) * 1000)}) mm "
+          f"(override: HandSpec pregrasp, metadata opposing_finger)")

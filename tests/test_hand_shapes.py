@@ -1,0 +1,238 @@
+"""Hand descriptions in the shapes published hands come in, written here by hand: a
+four-fingered hand with virtual frames fixed to its base, a hand whose collision geometry
+is mesh files only, and a three-fingered gripper driven through <mimic> joints. Each
+check compares what the toolkit finds (fingers, palm, approach, aperture) with values
+worked out from the geometry written (planar trigonometry), not from the code."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import trimesh
+
+import nicag
+from nicag.data.hand_frames import hand_frames
+from nicag.hand_aperture import open_aperture
+
+WIDTH = 0.016  # finger cross-section (m)
+PALM_TOP = 0.02  # the palm box spans z in [0, PALM_TOP]
+
+
+@dataclass
+class Finger:
+    name: str
+    base: tuple  # (x, y) on the palm's top face
+    toward: tuple  # unit (x, y): the way the finger curls on closing
+    lengths: tuple = (0.04, 0.03, 0.02)
+    abduction: bool = False  # a sideways joint at the base, before the flexion joints
+    tip_frame: bool = True  # a link on a fixed joint at the end, as published hands have
+    mimic_of: str | None = None  # the first flexion joint follows this joint
+    distal_mimic: bool = False  # flexion joints after the first follow the one before
+
+
+def _geometry(kind: str, size, origin, folder, name) -> str:
+    """A collision element: a box primitive, or the same box as an STL/OBJ file."""
+    xyz = " ".join(f"{v:.6g}" for v in origin)
+    if kind == "box":
+        shape = f'<box size="{" ".join(f"{v:.6g}" for v in size)}"/>'
+    else:
+        path = folder / f"{name}.{kind}"
+        trimesh.creation.box(extents=size).export(path)
+        shape = f'<mesh filename="package://meshes/{path.name}"/>'
+    return f'<collision><origin xyz="{xyz}"/><geometry>{shape}</geometry></collision>'
+
+
+def hand_urdf(folder, name: str, fingers, *, virtual_frames=(), palm_link=False, kind="box",
+              flex_upper=1.0) -> "Path":  # noqa: F821
+    """A URDF of a box palm with `fingers` standing along +z on its top face.
+
+    Every flexion joint bends about z x toward (a positive angle curls the finger toward
+    `toward`) with limits [0, flex_upper]; the default closed configuration, 0.7 of each
+    range, is then 0.7 * flex_upper per flexion joint and 0 for an abduction joint
+    (limits [-0.35, 0.15]). `kind` "stl"/"obj" writes each box as a mesh file instead."""
+    meshes = folder / "meshes"
+    meshes.mkdir(exist_ok=True)
+    links, joints = [], []
+    palm = _geometry(kind, (0.1, 0.1, PALM_TOP), (0, 0, PALM_TOP / 2), meshes, "palm")
+    if palm_link:  # published hands often put the palm's shape on a link fixed to an empty base
+        links += ['<link name="base_link"/>', f'<link name="palm_link">{palm}</link>']
+        joints.append('<joint name="base_to_palm" type="fixed"><parent link="base_link"/><child link="palm_link"/>'
+                      '</joint>')
+        root = "base_link"
+    else:
+        links.append(f'<link name="palm">{palm}</link>')
+        root = "palm"
+    for frame, xyz in virtual_frames:
+        links.append(f'<link name="{frame}"/>')
+        joints.append(f'<joint name="{frame}_joint" type="fixed"><parent link="{root}"/><child link="{frame}"/>'
+                      f'<origin xyz="{" ".join(map(str, xyz))}"/></joint>')
+    for f in fingers:
+        axis = (-f.toward[1], f.toward[0], 0.0)  # z x toward
+        parent, origin = root, (f.base[0], f.base[1], PALM_TOP)
+        if f.abduction:
+            knuckle = f"{f.name}_knuckle"
+            links.append(f'<link name="{knuckle}">'
+                         + _geometry(kind, (WIDTH, WIDTH, 0.004), (0, 0, 0.002), meshes, knuckle) + "</link>")
+            joints.append(f'<joint name="{f.name}_j0" type="revolute"><parent link="{parent}"/>'
+                          f'<child link="{knuckle}"/><origin xyz="{" ".join(map(str, origin))}"/>'
+                          f'<axis xyz="{f.toward[0]} {f.toward[1]} 0"/>'
+                          f'<limit lower="-0.35" upper="0.15" effort="1" velocity="1"/></joint>')
+            parent, origin = knuckle, (0, 0, 0)
+        for k, length in enumerate(f.lengths, start=1):
+            link = f"{f.name}_link{k}"
+            links.append(f'<link name="{link}">'
+                         + _geometry(kind, (WIDTH, WIDTH, length), (0, 0, length / 2), meshes, link) + "</link>")
+            mimic = ""
+            if k == 1 and f.mimic_of:
+                mimic = f'<mimic joint="{f.mimic_of}" multiplier="1" offset="0"/>'
+            elif k > 1 and f.distal_mimic:
+                mimic = f'<mimic joint="{f.name}_j{k - 1}" multiplier="1" offset="0"/>'
+            joints.append(f'<joint name="{f.name}_j{k}" type="revolute"><parent link="{parent}"/>'
+                          f'<child link="{link}"/><origin xyz="{" ".join(map(str, origin))}"/>'
+                          f'<axis xyz="{" ".join(map(str, axis))}"/>'
+                          f'<limit lower="0" upper="{flex_upper}" effort="1" velocity="1"/>{mimic}</joint>')
+            parent, origin = link, (0, 0, length)
+        if f.tip_frame:
+            links.append(f'<link name="{f.name}_tip"/>')
+            joints.append(f'<joint name="{f.name}_tip_joint" type="fixed"><parent link="{parent}"/>'
+                          f'<child link="{f.name}_tip"/><origin xyz="0 0 {f.lengths[-1]}"/></joint>')
+    path = folder / f"{name}.urdf"
+    path.write_text(f'<robot name="{name}">\n' + "\n".join(links + joints) + "\n</robot>\n")
+    return path
+
+
+def tip_position(f: Finger, flex: float) -> np.ndarray:
+    """Where the finger's end is with every flexion joint at `flex` and no abduction:
+    planar forward kinematics in the plane of z and `toward`."""
+    along = up = angle = 0.0
+    for length in f.lengths:
+        angle += flex
+        along += length * math.sin(angle)
+        up += length * math.cos(angle)
+    return np.array([f.base[0] + along * f.toward[0], f.base[1] + along * f.toward[1], PALM_TOP + up])
+
+
+def expected_approach(fingers, flex: float) -> np.ndarray:
+    """From the palm box's centre (0, 0, PALM_TOP / 2) to the closed fingertips' centroid."""
+    vector = np.mean([tip_position(f, flex) for f in fingers], axis=0) - np.array([0, 0, PALM_TOP / 2])
+    return vector / np.linalg.norm(vector)
+
+
+# (a) three fingers in a row at x = -0.03 curling toward +x, a thumb at x = +0.03 curling
+# toward -x; four joints each (abduction and three flexions): 16 joints
+FOUR = [Finger("index", (-0.03, 0.03), (1, 0), abduction=True), Finger("middle", (-0.03, 0.0), (1, 0), abduction=True),
+        Finger("ring", (-0.03, -0.03), (1, 0), abduction=True), Finger("thumb", (0.03, 0.0), (-1, 0), abduction=True)]
+VIRTUAL = (("palm_center", (0, 0, 0.01)), ("grasp_site", (0, 0, 0.08)))
+
+
+@pytest.fixture(scope="module")
+def four(tmp_path_factory):
+    path = hand_urdf(tmp_path_factory.mktemp("four"), "four_finger", FOUR, virtual_frames=VIRTUAL, palm_link=True)
+    return nicag.load_hand(path)
+
+
+def test_a_four_fingered_hand_with_virtual_frames(four):
+    spec = four.spec
+    assert spec.dof == 16
+    assert spec.fingertip_links == ("index_tip", "middle_tip", "ring_tip", "thumb_tip")
+    fingers = four.link_fingers
+    for frame in ("base_link", "palm_link", "palm_center", "grasp_site"):
+        assert fingers[frame] is None, frame
+    assert {fingers[f"{f.name}_tip"] for f in FOUR} == {f"{f.name}_j0" for f in FOUR}
+    assert fingers["thumb_link2"] == fingers["thumb_knuckle"] == "thumb_j0"
+    frames = hand_frames(four)
+    assert set(frames.fingers) == {"index_j0", "middle_j0", "ring_j0", "thumb_j0"}  # no palm chain
+    assert frames.fingers["ring_j0"] == [8, 9, 10, 11]
+    np.testing.assert_allclose(four.approach, expected_approach(FOUR, 0.7), atol=1e-9)
+
+
+def test_the_aperture_of_the_open_four_fingered_hand(four):
+    # open: fingers straight up; the thumb's tip is farthest from the others' centroid, and the
+    # sphere halfway between the thumb and the middle finger touches both inner faces:
+    # diameter = 0.06 between the finger axes less a finger width
+    aperture = open_aperture(four)
+    assert aperture.opposing == "thumb_tip" and aperture.others == ("index_tip", "middle_tip", "ring_tip")
+    assert aperture.diameter == pytest.approx(0.06 - WIDTH, abs=1e-9)
+    np.testing.assert_allclose(aperture.centre, [0, 0, PALM_TOP + 0.09], atol=1e-9)
+    spec = nicag.HandSpec.from_urdf(four.spec.urdf, metadata={"opposing_finger": "index_tip"})
+    assert open_aperture(nicag.load_hand(spec)).opposing == "index_tip"
+    with pytest.raises(nicag.errors.HandSpecError, match="opposing_finger 'palm_center' is not one of its fingertip"):
+        open_aperture(nicag.load_hand(nicag.HandSpec.from_urdf(four.spec.urdf,
+                                                               metadata={"opposing_finger": "palm_center"})))
+
+
+# (b) collision geometry as mesh files only, no tip frames: the distal links end the fingers
+THREE = [Finger("f1", (-0.03, 0.025), (1, 0), tip_frame=False), Finger("f2", (-0.03, -0.025), (1, 0), tip_frame=False),
+         Finger("thumb", (0.03, 0.0), (-1, 0), tip_frame=False)]
+
+
+@pytest.mark.parametrize("kind", ["stl", "obj"])
+def test_a_hand_of_mesh_files(tmp_path, kind):
+    path = hand_urdf(tmp_path, "mesh_hand", THREE, kind=kind, virtual_frames=(("imu", (0.01, 0, 0.005)),))
+    hand = nicag.load_hand(path)
+    assert all(g.kind == "mesh" for link in hand.spec.geometry_links for g in hand.urdf_info.geometry[link])
+    assert hand.spec.fingertip_links == ("f1_link3", "f2_link3", "thumb_link3")
+    assert hand.link_fingers["palm"] is None and hand.link_fingers["imu"] is None
+    assert {hand.link_fingers[tip] for tip in hand.spec.fingertip_links} == {"f1_j1", "f2_j1", "thumb_j1"}
+    # the distal links' frames sit at their bases, so the fingertips are those points
+    np.testing.assert_allclose(hand.approach, expected_approach([Finger(f.name, f.base, f.toward, f.lengths[:2])
+                                                                 for f in THREE], 0.7), atol=1e-9)
+
+
+# (c) a three-fingered gripper: one motor, every other joint a <mimic> of it; fingers at
+# 120 degrees around the palm centre, each curling toward it: approach +z by symmetry
+GRIPPER = [Finger(f"finger{k}", (0.03 * math.cos(a), 0.03 * math.sin(a)), (-math.cos(a), -math.sin(a)),
+                  lengths=(0.05, 0.035), mimic_of=None if k == 1 else "finger1_j1", distal_mimic=True)
+           for k, a in enumerate((0.0, 2 * math.pi / 3, 4 * math.pi / 3), start=1)]
+
+
+def test_a_gripper_with_mimic_joints(tmp_path):
+    hand = nicag.load_hand(hand_urdf(tmp_path, "mimic_gripper", GRIPPER, virtual_frames=(("tcp", (0, 0, 0.1)),)))
+    spec = hand.spec
+    assert spec.dof == 6 and spec.free_joints == ("finger1_j1",)
+    assert {(c.follower, c.source) for c in spec.couplings} == {
+        ("finger1_j2", "finger1_j1"), ("finger2_j1", "finger1_j1"), ("finger2_j2", "finger1_j1"),
+        ("finger3_j1", "finger1_j1"), ("finger3_j2", "finger1_j1")}  # mimics of mimics: to the motor
+    assert spec.fingertip_links == ("finger1_tip", "finger2_tip", "finger3_tip")
+    assert hand.link_fingers["palm"] is None and hand.link_fingers["tcp"] is None
+    assert {hand.link_fingers[t] for t in spec.fingertip_links} == {"finger1_j1", "finger2_j1", "finger3_j1"}
+    np.testing.assert_allclose(spec.closed, 0.7)  # every joint at 0.7 of [0, 1]: the couplings hold
+    np.testing.assert_allclose(hand.approach, [0, 0, 1], atol=1e-9)
+    np.testing.assert_allclose(hand.approach, expected_approach(GRIPPER, 0.7), atol=1e-9)
+    # a coupled theta sets the followers from the motor
+    theta = spec.couple(np.r_[0.4, np.zeros(5)])
+    np.testing.assert_allclose(theta, 0.4)
+
+
+def test_fingertip_rules_for_side_frames(tmp_path):
+    # a sensor frame on a finger's inner link and one beside its tip frame are not fingertips
+    path = hand_urdf(tmp_path, "frames", [Finger("f1", (-0.03, 0.0), (1, 0)), Finger("f2", (0.03, 0.0), (-1, 0))])
+    text = path.read_text().replace("</robot>", (
+        '<link name="f1_sensor"/><joint name="f1_sensor_joint" type="fixed"><parent link="f1_link1"/>'
+        '<child link="f1_sensor"/><origin xyz="0 0 0.01"/></joint>'
+        '<link name="f2_pad"/><joint name="f2_pad_joint" type="fixed"><parent link="f2_link3"/>'
+        '<child link="f2_pad"/><origin xyz="0 0 0.005"/></joint></robot>'))
+    path.write_text(text)
+    hand = nicag.load_hand(path)
+    assert hand.spec.fingertip_links == ("f1_tip", "f2_tip")
+    assert hand.link_fingers["f1_sensor"] == "f1_j1" and hand.link_fingers["f2_pad"] == "f2_j1"  # with their fingers
+
+
+def test_hands_show_prints_what_was_understood(four):
+    shown = subprocess.run([sys.executable, "-m", "nicag.cli.main", "hands", "show", str(four.spec.urdf)],
+                           capture_output=True, text=True)
+    assert shown.returncode == 0, shown.stderr
+    out = shown.stdout
+    assert "fingers: 4 (override: HandSpec fingertip_links)" in out
+    assert "  thumb_j0        fingertip thumb_tip       joints thumb_j0, thumb_j1, thumb_j2, thumb_j3" in out
+    assert "palm frame: base_link" in out and "palm links: base_link, palm_link, palm_center, grasp_site" in out
+    approach = expected_approach(FOUR, 0.7)
+    assert f"approach: ({' '.join(f'{v + 0.0:.3f}' for v in np.round(approach, 3))}) from the palm" in out
+    assert "override: metadata palm_normal" in out
+    assert "open aperture: 4.4 cm, the largest sphere between thumb_tip and index_tip, middle_tip, ring_tip" in out
+    assert "metadata opposing_finger" in out
