@@ -23,7 +23,7 @@ from nicag.objects import (
     make_watertight,
     object_set_names,
 )
-from nicag.objects.folder import AUTO_METRE_LIMIT
+from nicag.objects.size import ObjectSizeError, size_problem
 
 # CoACD settings small enough for a test (about a second for a mug)
 FAST_COACD = dict(resolution=300, mcts_iterations=20, threshold=0.08, max_parts=-1)
@@ -258,8 +258,10 @@ def test_folder_reads_files_and_the_ycb_layout(mesh_folder):
     assert cracker.source.endswith(os.path.join("google_16k", "textured.obj"))  # the best of the two
     assert np.allclose(sorted(cracker.extents), (0.06, 0.16, 0.21))
     assert np.allclose(sorted(objects["004_sugar_box"].extents), (0.04, 0.09, 0.175))
-    for obj in objects:
-        assert obj.mesh.is_watertight and _centred(obj), obj.name
+    for name in objects.names():
+        if "can_mm" not in name and "egad" not in name:  # those files are in millimetres
+            obj = objects[name]
+            assert obj.mesh.is_watertight and _centred(obj), obj.name
     # one object by file, by name in a folder, or by set and name
     assert load_object(str(mesh_folder / "brick.obj")).name == "brick"
     assert load_object("003_cracker_box", path=mesh_folder).name == "meshes/003_cracker_box"
@@ -269,18 +271,63 @@ def test_folder_reads_files_and_the_ycb_layout(mesh_folder):
 
 
 def test_folder_rescaling_rules(mesh_folder):
-    auto = load_object_set("folder", path=mesh_folder)
-    assert auto["brick"].scale == 1.0  # metres: longest side 0.08 <= AUTO_METRE_LIMIT
-    can = auto["can_mm"]
-    assert 100.0 > AUTO_METRE_LIMIT and can.scale == 0.001
-    assert can.extents.max() == pytest.approx(0.1)
+    metres = load_object_set("folder", path=mesh_folder)  # the default: file units are metres, nothing guessed
+    assert metres["brick"].scale == 1.0 and metres["brick"].extents.max() == pytest.approx(0.08)
+    with pytest.raises(ObjectSizeError, match=r"meshes/can_mm \(.*can_mm\.stl\): 10000 cm across"):
+        metres["can_mm"]
+    can = load_object_set("folder", path=mesh_folder, units="mm")["can_mm"]
+    assert can.scale == 0.001 and can.extents.max() == pytest.approx(0.1)
+    assert load_object_set("folder", path=mesh_folder, scale=0.001)["can_mm"].extents.max() == pytest.approx(0.1)
     fixed = load_object_set("folder", path=mesh_folder, scale=0.5)
     assert fixed["brick"].extents.max() == pytest.approx(0.04)
     fit = load_object_set("folder", path=mesh_folder, scale="fit", size=0.12, pattern="egad/*.obj")
     assert fit.names() == ["meshes/egad/A0"]
     assert fit[0].extents.max() == pytest.approx(0.12)
-    with pytest.raises(InputError, match="scale"):
-        load_object_set("folder", path=mesh_folder, scale="huge")
+    for bad, message in (("huge", "scale must be"), ("auto", "scale must be"), (-1.0, "positive number")):
+        with pytest.raises(InputError, match=message):
+            load_object_set("folder", path=mesh_folder, scale=bad)
+    with pytest.raises(InputError, match="scale 0.01 and units 'mm' .* disagree"):
+        load_object_set("folder", path=mesh_folder, scale=0.01, units="mm")
+    with pytest.raises(InputError, match="units must be one of m, cm, mm"):
+        load_object_set("folder", path=mesh_folder, units="inch")
+
+
+# ---------------------------------------------------------------- size check
+def test_objects_of_implausible_size_are_refused_by_name(tmp_path):
+    _box(0.005, 0.004, 0.003).export(tmp_path / "bead.stl")  # 5 mm, 0.03 g: written in metres, or a bead
+    _box(2.0, 1.0, 0.5).export(tmp_path / "crate.stl")  # 2 m
+    _box(60.0, 50.0, 80.0).export(tmp_path / "brick_mm.obj")  # 8 cm, written in millimetres
+    with pytest.raises(ObjectSizeError) as bead:
+        load_object(str(tmp_path / "bead.stl"))
+    # 0.5 cm across; 5 x 4 x 3 mm at 500 kg/m^3 = 0.03 g; nothing in m, cm or mm fits, so the
+    # scale that makes it 10 cm across: 0.1 / 0.005 = 20
+    assert str(bead.value) == (
+        f"bead ({tmp_path / 'bead.stl'}): 0.5 cm across and 0.03 g at 1 m per mesh unit, smaller than 1 cm and "
+        "lighter than 1 g for a grasp object (1 to 40 cm, at least 1 g); give --scale 20 to read it at a "
+        "plausible size")
+    with pytest.raises(ObjectSizeError) as crate:
+        load_object(str(tmp_path / "crate.stl"))
+    # 200 cm across and 1 m^3 * 500 kg/m^3 = 500000 g; read as centimetres it is 2 cm and 0.5 g (too
+    # light), as millimetres 2 mm: no unit fits, so 0.1 / 2 = 0.05
+    assert f"crate ({tmp_path / 'crate.stl'}): 200 cm across and 500000 g at 1 m per mesh unit, larger than 40 cm" \
+        in str(crate.value) and str(crate.value).endswith("give --scale 0.05 to read it at a plausible size")
+    with pytest.raises(ObjectSizeError, match=r"brick_mm .*: 8000 cm across .* give --scale 0.001 \(--units mm\)"):
+        load_object(str(tmp_path / "brick_mm.obj"))
+    brick = load_object(str(tmp_path / "brick_mm.obj"), units="mm")
+    np.testing.assert_allclose(sorted(brick.extents), (0.05, 0.06, 0.08))
+    assert brick.mass == pytest.approx(0.05 * 0.06 * 0.08 * 500)  # 120 g
+    assert issubclass(ObjectSizeError, ObjectError)
+    # a folder survey names every refused file before any object is made
+    from nicag.objects.folder import check_folder_sizes
+
+    with pytest.raises(ObjectSizeError, match=r"3 of 3 meshes under .* not a plausible size: .*bead .*brick_mm .*crate"):
+        check_folder_sizes(tmp_path)
+    check_folder_sizes(tmp_path, units="mm", pattern="brick_mm.obj")
+
+
+def test_built_in_objects_are_a_plausible_size(household_set, adversarial_set):
+    for obj in [*household_set, *adversarial_set]:
+        assert size_problem(float(obj.extents.max()), obj.mass) is None, obj.name
 
 
 def test_folder_repairs_or_refuses_open_meshes(tmp_path):
@@ -395,3 +442,22 @@ def test_cli_bad_name_exits_1_without_traceback(tmp_path):
 
 def test_errors_are_nicag_errors():
     assert issubclass(ObjectError, NicagError) and issubclass(ObjectError, ValueError)
+
+
+def test_cli_reads_mesh_units_and_refuses_implausible_sizes(tmp_path):
+    _box(60.0, 50.0, 80.0).export(tmp_path / "brick_mm.stl")
+    refused = _cli("show", str(tmp_path / "brick_mm.stl"), cwd=tmp_path)
+    assert refused.returncode == 1 and "Traceback" not in refused.stderr
+    assert refused.stderr.count("\n") == 1 and "brick_mm" in refused.stderr and "8000 cm across" in refused.stderr
+    assert "give --scale 0.001 (--units mm)" in refused.stderr
+    for option in (("--units", "mm"), ("--scale", "0.001")):
+        shown = _cli("show", str(tmp_path / "brick_mm.stl"), *option, cwd=tmp_path)
+        assert shown.returncode == 0, shown.stderr
+        assert "extents         6.0 x 5.0 x 8.0 cm" in shown.stdout and "mass            120.0 g" in shown.stdout
+    listed = _cli("list", "--path", str(tmp_path), "--units", "mm", cwd=tmp_path)
+    assert listed.returncode == 0 and "120.0" in listed.stdout, listed.stderr
+    for args, message in ((("show", "household/mug_03", "--units", "mm"), "give --path DIR or a mesh file"),
+                          (("show", str(tmp_path / "brick_mm.stl"), "--scale", "big"), "--scale must be a positive"),
+                          (("show", str(tmp_path / "brick_mm.stl"), "--scale", "0.01", "--units", "mm"), "disagree")):
+        result = _cli(*args, cwd=tmp_path)
+        assert result.returncode == 1 and message in result.stderr and "Traceback" not in result.stderr, result.stderr

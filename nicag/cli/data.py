@@ -10,13 +10,14 @@ def add_parser(sub) -> None:
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     actions.required = True
 
-    from nicag.cli.options import add_execution_options, count
+    from nicag.cli.options import add_execution_options, add_mesh_scale_options, count
 
     make = actions.add_parser("make", help="synthesize grasps object by object into a dataset folder (resumable)")
     make.add_argument("--hand", required=True, help="a registered hand name or a URDF path")
     make.add_argument("--objects", default="household",
                       help="an object set (household, adversarial, folder, ...; default household)")
     make.add_argument("--objects-path", metavar="DIR", help="folder of meshes (needed by --objects folder)")
+    add_mesh_scale_options(make)
     make.add_argument("--out", required=True, metavar="DIR",
                       help="the dataset folder (made, or continued with the same settings)")
     make.add_argument("--preset", default="quick", choices=("quick", "paper"), help="sizes (default: quick)")
@@ -71,7 +72,7 @@ def add_parser(sub) -> None:
 
 
 def run_make(args) -> int:
-    from nicag.cli.options import execution_from
+    from nicag.cli.options import execution_from, mesh_scale_params
     from nicag.data.make import GIVE_UP_AFTER_EMPTY, make_dataset
     from nicag.errors import InputError
 
@@ -80,7 +81,10 @@ def run_make(args) -> int:
     give_up = GIVE_UP_AFTER_EMPTY if args.give_up_after is None else args.give_up_after
     if give_up < 0:
         raise InputError(f"--give-up-after must be 0 or more, got {give_up}")
-    params = {"path": args.objects_path} if args.objects_path else None
+    meshes = mesh_scale_params(args)
+    if meshes and not args.objects_path:
+        raise InputError("--scale and --units are for a folder of meshes; give --objects folder --objects-path DIR")
+    params = {"path": args.objects_path, **meshes} if args.objects_path else None
     dataset = make_dataset(
         args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
         grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from nicag.cli.options import add_mesh_scale_options, mesh_scale_params
+
 
 def add_parser(sub) -> None:
     parser = sub.add_parser("objects", help="object sets and grasp objects")
@@ -27,36 +29,28 @@ def _add_set_options(parser) -> None:
     parser.add_argument("--path", metavar="DIR", help="a folder of .obj/.stl/.ply meshes (the folder set)")
     parser.add_argument("-n", type=int, help="number of objects (procedural sets)")
     parser.add_argument("--seed", type=int, help="seed (procedural sets)")
-    parser.add_argument("--scale", help="folder set: a number, 'auto' (default) or 'fit'")
-    parser.add_argument("--size", type=float, help="folder set with --scale fit: longest side in metres")
+    add_mesh_scale_options(parser, fit=True)
+    parser.add_argument("--size", type=float, help="meshes with --scale fit: longest side in metres")
 
 
-def _set_params(args) -> dict:
+def _set_params(args, mesh_file: bool = False) -> dict:
+    """The object-set parameters the options give; mesh options need --path DIR or a mesh file."""
     params = {}
+    meshes = mesh_scale_params(args, fit=True)
+    if args.size is not None:
+        meshes["size"] = args.size
     if args.path is not None:
         params["path"] = args.path
-        if args.scale is not None:
-            params["scale"] = args.scale if args.scale in ("auto", "fit") else _number(args.scale)
-        if args.size is not None:
-            params["size"] = args.size
-    elif args.scale is not None or args.size is not None:
+    if meshes and args.path is None and not mesh_file:
         from nicag.errors import InputError
 
-        raise InputError("--scale and --size apply to a folder of meshes; give --path DIR")
+        raise InputError("--scale, --units and --size apply to mesh files; give --path DIR or a mesh file")
+    params.update(meshes)
     if args.n is not None:
         params["n"] = args.n
     if args.seed is not None:
         params["seed"] = args.seed
     return params
-
-
-def _number(text: str) -> float:
-    from nicag.errors import InputError
-
-    try:
-        return float(text)
-    except ValueError:
-        raise InputError(f"--scale must be a number, 'auto' or 'fit', got {text!r}") from None
 
 
 def run_list(args) -> int:
@@ -88,16 +82,17 @@ def run_list(args) -> int:
         print(f"{name:<36}{x:>8.1f}{y:>8.1f}{z:>8.1f}{obj.mass * 1000:>10.1f}{len(obj.mesh.faces):>8}  "
               f"{'yes' if obj.is_watertight else 'no'}{' (repaired: ' + '; '.join(obj.repairs) + ')' if obj.repairs else ''}")
     if refused:
-        print(f"{refused} of {len(objects)} meshes refused (not watertight after repair)", file=sys.stderr)
+        print(f"{refused} of {len(objects)} meshes refused (not watertight after repair, or not a plausible size)",
+              file=sys.stderr)
     return 0
 
 
 def run_show(args) -> int:
     import numpy as np
 
-    from nicag.objects import load_object
+    from nicag.objects import is_mesh_file, load_object
 
-    obj = load_object(args.name, **_set_params(args))
+    obj = load_object(args.name, **_set_params(args, mesh_file=is_mesh_file(args.name)))
     mesh = obj.mesh
     x, y, z = obj.extents * 100
     print(f"object {obj.name}")

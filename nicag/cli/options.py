@@ -45,3 +45,33 @@ def execution_from(args):
     if args.backend != "ray" and (args.address is not None or args.cpus_per_task != 1.0):
         raise InputError("--address and --cpus-per-task are for --backend ray")
     return ExecutionConfig(backend=args.backend, address=args.address, cpus_per_task=args.cpus_per_task)
+
+
+def add_mesh_scale_options(parser, fit: bool = False) -> None:
+    """--scale and --units: the units of the mesh files an option reads (nicag.objects.size)."""
+    parser.add_argument("--scale", metavar="M" + ("|fit" if fit else ""),
+                        help="metres per mesh unit of the mesh files read (0.001 for millimetres; default 1: metres)"
+                             + ("; 'fit': each mesh scaled to --size" if fit else ""))
+    parser.add_argument("--units", choices=("m", "cm", "mm"), help="the mesh files' unit (another way to give --scale)")
+
+
+def mesh_scale_params(args, fit: bool = False) -> dict:
+    """{"scale": ..., "units": ...} as given (InputError naming --scale when it is no number)."""
+    from nicag.errors import InputError
+    from nicag.objects.size import mesh_scale
+
+    params = {}
+    if args.scale is not None:
+        if args.scale == "fit" and fit:
+            params["scale"] = "fit"
+        else:
+            try:
+                params["scale"] = float(args.scale)
+            except ValueError:
+                raise InputError(f"--scale must be a positive number of metres per mesh unit"
+                                 f"{' or fit' if fit else ''}, got {args.scale!r}") from None
+    if args.units is not None:
+        params["units"] = args.units
+    if params.get("scale") != "fit":
+        mesh_scale(params.get("scale"), params.get("units"))  # a bad or disagreeing pair is named now
+    return params

@@ -18,7 +18,7 @@ def _threshold(text: str) -> float:
 
 
 def add_parser(sub) -> None:
-    from nicag.cli.options import add_execution_options, count
+    from nicag.cli.options import add_execution_options, add_mesh_scale_options, count
     from nicag.run.loop import DEFAULT_HAND, DEFAULT_STRATEGY
     from nicag.run.presets import RUN_PRESETS
 
@@ -34,6 +34,7 @@ def add_parser(sub) -> None:
     p.add_argument("--objects", nargs="+", metavar="OBJ",
                    help="the stream: an object set (its first N objects, N from the preset), a folder of meshes, "
                         "mesh files or object names like household/mug_00 (default: household objects)")
+    add_mesh_scale_options(p)
     p.add_argument("--unseen", nargs="+", metavar="OBJ",
                    help="objects judged but never trained on, named as --objects, or 'none' "
                         "(default: adversarial objects)")
@@ -63,7 +64,7 @@ def _objects(values):
 
 
 def run_command(args) -> int:
-    from nicag.cli.options import execution_from
+    from nicag.cli.options import execution_from, mesh_scale_params
     from nicag.run.loop import run
 
     unseen = _objects(args.unseen)
@@ -71,7 +72,7 @@ def run_command(args) -> int:
     result = run(args.out, hand=args.hand, strategy=args.strategy, objects=_objects(args.objects), unseen=unseen,
                  data=args.data, preset=args.preset, seed=args.seed, threshold=args.threshold,
                  max_requeues=args.max_requeues, workers=args.workers, resume=args.resume, execution=execution_from(args),
-                 progress=not args.quiet, say=say)
+                 progress=not args.quiet, say=say, mesh_params=mesh_scale_params(args) or None)
     m = result["metrics"]
     print(f"{args.out}: {len(result['experiences'])} experiences ({len(result['requeues'])} re-queued), "
           f"mAL {m['mean_average_loss']:.3g}, forgetting {m['average_forgetting']:.3g}")

@@ -42,8 +42,12 @@ def _object(mesh, name: str | None, scale: float, center: bool, density: float |
             raise InputError(f"{path}: holds no triangle mesh")
         mesh = trimesh.Trimesh(np.asarray(loaded.vertices, dtype=np.float64) * float(scale), np.asarray(loaded.faces),
                                process=False)
-        return GraspObject(name or path.stem, mesh, scale=float(scale), source=str(path), center=center,
-                           density=DEFAULT_DENSITY if density is None else density)
+        obj = GraspObject(name or path.stem, mesh, scale=float(scale), source=str(path), center=center,
+                          density=DEFAULT_DENSITY if density is None else density)
+        from nicag.objects.size import check_size
+
+        check_size(obj.name, path, float(obj.extents.max()), obj.mass, float(scale))  # a file in other units
+        return obj
     if isinstance(mesh, trimesh.Trimesh):
         scaled = mesh.copy()
         scaled.apply_scale(float(scale))

@@ -406,6 +406,10 @@ def _objects(objects, params, set_size) -> tuple[list[str], list, Any]:
         if takes_n and "n" not in params and set_size is not None:
             params["n"] = int(set_size)
         names = load_object_set(objects, **params).names()
+        if objects == "folder":  # meshes in other units are refused before anything is written
+            from nicag.objects.folder import check_folder_sizes
+
+            check_folder_sizes(**params)
         return names, [(objects, params)] * len(names), {"set": objects, "params": params}
     from nicag.objects import as_object
 

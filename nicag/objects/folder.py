@@ -9,13 +9,12 @@ Layouts understood:
   -> one object `<set>/003_cracker_box`, read from the best mesh there
   (google_16k, then google_64k, poisson, google_512k, tsdf).
 
-Rescaling (`scale`):
-
-- a number: every mesh is multiplied by it (0.001 for files in millimetres);
-- "auto" (default): units are guessed per file from its longest side: up to
-  `AUTO_METRE_LIMIT` (1.5) units it is taken as metres and kept, above it as millimetres
-  and multiplied by 0.001. YCB (metres) is kept; EGAD! (millimetres) is scaled down;
-- "fit": each mesh is scaled so that its longest side is `size` metres (default 0.1).
+Units (`scale`, `units`; see `nicag.objects.size`): the numbers of a file are metres
+unless `scale` (metres per mesh unit: 0.001 for millimetres) or `units` ("m", "cm", "mm")
+says otherwise; nothing is guessed. `scale="fit"` instead scales each mesh so that its
+longest side is `size` metres (default 0.1). Every object read is then size-checked
+(`check_size`): one under 1 cm or over 40 cm across, or under 1 g, is refused with an
+ObjectSizeError naming the file, its size and the `--scale` that makes it plausible.
 
 A mesh that is not watertight is repaired when that is safe (see `make_watertight`);
 otherwise making that object raises ObjectError naming the file.
@@ -23,6 +22,7 @@ otherwise making that object raises ObjectError naming the file.
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from pathlib import Path
 
@@ -31,9 +31,9 @@ import trimesh
 
 from nicag.errors import InputError, ObjectError
 from nicag.objects.core import DEFAULT_DENSITY, GraspObject, ObjectSet
+from nicag.objects.size import ObjectSizeError, check_size, mesh_scale, size_message, size_problem
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off")
-AUTO_METRE_LIMIT = 1.5  # longest side, in file units, above which "auto" reads millimetres
 DEFAULT_FIT_SIZE = 0.1  # metres, for scale="fit"
 # YCB mesh folders and files, best first
 YCB_FOLDERS = ("google_16k", "google_64k", "poisson", "google_512k", "tsdf")
@@ -42,22 +42,24 @@ YCB_FILES = ("textured.obj", "nontextured.ply", "textured.ply", "nontextured.stl
 
 def folder(
     path: str | Path,
-    scale: float | str = "auto",
+    scale: float | str | None = None,
     pattern: str = "**/*",
     size: float = DEFAULT_FIT_SIZE,
     name: str | None = None,
     density: float = DEFAULT_DENSITY,
+    units: str | None = None,
 ) -> ObjectSet:
     """The object set of the mesh files under `path` (see the module doc for layouts).
 
     `pattern` is a glob relative to `path` (default: every file, recursively); only
-    files ending in .obj, .stl, .ply or .off are used. `scale` is a number, "auto" or
-    "fit" (with `size`, metres). The set is named `name` or the directory's name.
+    files ending in .obj, .stl, .ply or .off are used. `scale` is metres per mesh unit
+    (default 1.0) or "fit" (with `size`, metres); `units` ("m", "cm", "mm") is another way
+    to give the scale. The set is named `name` or the directory's name.
     """
     root = Path(path).expanduser()
     if not root.is_dir():
         raise ObjectError(f"object folder {str(root)!r} is not a directory")
-    _check_scale(scale, size)
+    scale = _resolve_scale(scale, units, size)
     set_name = name or root.resolve().name or "folder"
     files = sorted(p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
     chosen = _choose_files(root, files)
@@ -68,22 +70,42 @@ def folder(
         full = f"{set_name}/{object_id}"
         makers.append((full, partial(load_mesh_file, file, scale=scale, size=size, name=full, density=density)))
     params = {"path": str(root), "scale": scale, "pattern": pattern, "size": float(size), "name": set_name}
+    if units is not None:
+        params["units"] = units
     return ObjectSet(set_name, makers, params=params)
 
 
-def load_mesh_file(
+def check_folder_sizes(
     path: str | Path,
-    scale: float | str = "auto",
+    scale: float | str | None = None,
+    pattern: str = "**/*",
     size: float = DEFAULT_FIT_SIZE,
     name: str | None = None,
     density: float = DEFAULT_DENSITY,
-) -> GraspObject:
-    """One mesh file as a centred GraspObject, rescaled by the rule `scale` (see module doc)."""
-    path = Path(path)
-    _check_scale(scale, size)
-    name = name or path.stem
-    if not path.is_file():
-        raise ObjectError(f"{name}: mesh file {str(path)!r} does not exist")
+    units: str | None = None,
+) -> None:
+    """Read every mesh `folder(...)` with these arguments would use and raise one
+    ObjectSizeError naming each whose largest extent is not plausible (1-40 cm) at that
+    scale, before any object is made (its mass is checked when it is made)."""
+    objects = folder(path, scale=scale, pattern=pattern, size=size, name=name, density=density, units=units)
+    root = Path(path).expanduser()
+    files = sorted(p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    factor_rule = objects.params["scale"]
+    refused = []
+    for object_id, file in sorted(_choose_files(root, files).items()):
+        mesh = _read(file, f"{objects.name}/{object_id}")
+        longest = float(np.ptp(mesh.vertices, axis=0).max())
+        factor = rescale_factor(longest, factor_rule, size)
+        if size_problem(longest * factor, math.inf):
+            scaled = abs(float(mesh.volume)) * factor ** 3 * density
+            refused.append(size_message(f"{objects.name}/{object_id}", file, longest * factor, scaled, factor))
+    if refused:
+        raise ObjectSizeError(f"{len(refused)} of {len(objects)} meshes under {str(root)!r} are not a plausible "
+                              f"size: " + "; ".join(refused))
+
+
+def _read(path: Path, name: str) -> trimesh.Trimesh:
+    """The triangle mesh of a file, its vertices checked finite (ObjectError naming `name`)."""
     try:
         options = {"skip_materials": True} if path.suffix.lower() == ".obj" else {}  # geometry is all we use
         mesh = trimesh.load(str(path), force="mesh", process=False, **options)
@@ -91,24 +113,46 @@ def load_mesh_file(
         raise ObjectError(f"{name}: cannot read {str(path)!r}: {type(exc).__name__}: {exc}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ObjectError(f"{name}: {str(path)!r} holds no triangle mesh")
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    if not np.isfinite(vertices).all():
+    if not np.isfinite(np.asarray(mesh.vertices, dtype=np.float64)).all():
         raise ObjectError(f"{name} ({path}): some vertices have NaN or infinite coordinates")
+    return mesh
+
+
+def load_mesh_file(
+    path: str | Path,
+    scale: float | str | None = None,
+    size: float = DEFAULT_FIT_SIZE,
+    name: str | None = None,
+    density: float = DEFAULT_DENSITY,
+    units: str | None = None,
+) -> GraspObject:
+    """One mesh file as a centred GraspObject, scaled by `scale` or `units` (metres by
+    default; "fit": longest side `size` metres) and size-checked (see module doc)."""
+    path = Path(path)
+    scale = _resolve_scale(scale, units, size)
+    name = name or path.stem
+    if not path.is_file():
+        raise ObjectError(f"{name}: mesh file {str(path)!r} does not exist")
+    mesh = _read(path, name)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
     longest = float(np.ptp(vertices, axis=0).max())
     factor = rescale_factor(longest, scale, size)
     mesh = trimesh.Trimesh(vertices=vertices * factor, faces=np.asarray(mesh.faces), process=False)
+    # a mesh in other units is refused by its size before any repair is tried on it
+    if size_problem(longest * factor, math.inf):  # (its mass is exact only once it is watertight)
+        check_size(name, path, longest * factor, abs(float(mesh.volume)) * density, factor)
+    params = {"file": str(path), "scale": scale, "size": float(size)}
     try:
-        return GraspObject(name, mesh, scale=factor, source=str(path),
-                           params={"file": str(path), "scale": scale, "size": float(size)}, density=density)
+        obj = GraspObject(name, mesh, scale=factor, source=str(path), params=params, density=density)
     except ObjectError as exc:
         raise ObjectError(f"{exc} (file {path})") from None
+    check_size(name, path, float(obj.extents.max()), obj.mass, factor)
+    return obj
 
 
-def rescale_factor(longest_side: float, scale: float | str = "auto", size: float = DEFAULT_FIT_SIZE) -> float:
+def rescale_factor(longest_side: float, scale: float | str = 1.0, size: float = DEFAULT_FIT_SIZE) -> float:
     """The factor applied to a mesh whose longest side is `longest_side` file units."""
-    _check_scale(scale, size)
-    if scale == "auto":
-        return 1.0 if longest_side <= AUTO_METRE_LIMIT else 0.001
+    scale = _resolve_scale(scale, None, size)
     if scale == "fit":
         if longest_side <= 0:
             raise ObjectError("a mesh with no extent cannot be fitted to a size")
@@ -116,14 +160,18 @@ def rescale_factor(longest_side: float, scale: float | str = "auto", size: float
     return float(scale)
 
 
-def _check_scale(scale, size) -> None:
-    if isinstance(scale, str):
-        if scale not in ("auto", "fit"):
-            raise InputError(f"scale must be a positive number, 'auto' or 'fit', got {scale!r}")
-    elif isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)) or not np.isfinite(scale) or scale <= 0:
-        raise InputError(f"scale must be a positive number, 'auto' or 'fit', got {scale!r}")
+def _resolve_scale(scale, units, size) -> float | str:
+    """"fit", or metres per mesh unit from `scale` and `units` (InputError naming a bad one)."""
     if not isinstance(size, (int, float, np.floating, np.integer)) or not np.isfinite(size) or size <= 0:
         raise InputError(f"size must be a positive number of metres, got {size!r}")
+    if scale == "fit":
+        if units is not None:
+            raise InputError(f"scale 'fit' sets the size itself; units {units!r} cannot be given with it")
+        return "fit"
+    if isinstance(scale, str):
+        raise InputError(f"scale must be a positive number of metres per mesh unit or 'fit', got {scale!r} "
+                         f"(units: give units='mm', 'cm' or 'm')")
+    return mesh_scale(scale, units)
 
 
 def _choose_files(root: Path, files: list[Path]) -> dict[str, Path]:

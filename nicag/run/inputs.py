@@ -11,14 +11,15 @@ UNSEEN_SEED = 1  # the adversarial set the unseen objects come from (as nicag be
 
 
 def resolve_objects(given, default_set: str, count: int, what: str, set_params: dict | None = None,
-                    candidates: bool = False):
+                    candidates: bool = False, mesh_params: dict | None = None):
     """GraspObjects from `given`: None (`default_set`), a registered object-set name, a
     folder of meshes (all of them), a mesh file, an object name ('household/mug_03'), a
     GraspObject or trimesh.Trimesh, or a list of these. `what` names the option in errors.
 
     A set stands for its first `count` objects; with `candidates`, for all of them, and
     the result is (objects, count): the stream takes the first `count` that give enough
-    grasps, as `nicag data make` does. Anything else is used whole ((objects, None))."""
+    grasps, as `nicag data make` does. Anything else is used whole ((objects, None)).
+    `mesh_params` ({"scale": ..., "units": ...}) say how folders and mesh files are read."""
     from nicag.objects import as_object
 
     if given is None or (isinstance(given, str) and _is_set_name(given)):
@@ -33,7 +34,7 @@ def resolve_objects(given, default_set: str, count: int, what: str, set_params: 
     out = []
     for item in items:
         if isinstance(item, (str, Path)):
-            out.extend(_from_text(str(item), count, what))
+            out.extend(_from_text(str(item), count, what, mesh_params or {}))
         else:  # centred: the stream's objects sit at their centre of mass, as every set's do
             out.append(item if hasattr(item, "sample_surface") else as_object(item, center=True))
     names = [o.name for o in out]
@@ -60,17 +61,17 @@ def _from_set(name: str, count: int | None, params: dict) -> list:
     return [objects[n] for n in objects.names()[:count]]
 
 
-def _from_text(text: str, count: int, what: str) -> list:
+def _from_text(text: str, count: int, what: str, mesh_params: dict) -> list:
     from nicag.objects import is_mesh_file, load_object, load_object_set
 
     path = Path(text).expanduser()
-    if path.is_dir():
-        objects = load_object_set("folder", path=str(path))
-        return [objects[n] for n in objects.names()]
-    if is_mesh_file(text) and not path.is_file():
-        raise ObjectError(f"{what}: mesh file {text!r} does not exist")
     try:
-        return [load_object(text)]
+        if path.is_dir():
+            objects = load_object_set("folder", path=str(path), **mesh_params)
+            return [objects[n] for n in objects.names()]
+        if is_mesh_file(text) and not path.is_file():
+            raise ObjectError(f"mesh file {text!r} does not exist")
+        return [load_object(text, **(mesh_params if is_mesh_file(text) else {}))]
     except ObjectError as exc:
         raise ObjectError(f"{what}: {exc}") from None
 

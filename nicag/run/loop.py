@@ -69,8 +69,11 @@ class RunSetup:
 
 def prepare(hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
             preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
-            workers: int | None = None, execution=None) -> RunSetup:
-    """Check every input of a run before anything is written (errors name the bad item)."""
+            workers: int | None = None, execution=None, mesh_params: dict | None = None) -> RunSetup:
+    """Check every input of a run before anything is written (errors name the bad item).
+
+    mesh_params: {"scale": metres per mesh unit, "units": "m"|"cm"|"mm"} for the folders and
+    mesh files named in `objects` and `unseen` (see `nicag.objects.size`)."""
     import os
 
     from nicag import plugins
@@ -118,13 +121,15 @@ def prepare(hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, u
             names = wanted
         seen = [dataset.experience(n).object() for n in names]
     else:
-        seen, limit = resolve_objects(objects, "household", p.objects, "--objects", candidates=True)
+        seen, limit = resolve_objects(objects, "household", p.objects, "--objects", candidates=True,
+                                      mesh_params=mesh_params)
     if isinstance(unseen, int) and not isinstance(unseen, bool):
         others = resolve_objects(None, "adversarial", unseen, "--unseen", {"seed": UNSEEN_SEED}) if unseen else []
     elif unseen in ("none", "0"):
         others = []
     else:
-        others = resolve_objects(unseen, "adversarial", p.unseen, "--unseen", {"seed": UNSEEN_SEED})
+        others = resolve_objects(unseen, "adversarial", p.unseen, "--unseen", {"seed": UNSEEN_SEED},
+                                 mesh_params=mesh_params)
     both = sorted({o.name for o in seen} & {o.name for o in others})
     if both:
         raise InputError(f"--unseen: {', '.join(both)} also in the stream; unseen objects are never trained on")
@@ -535,19 +540,22 @@ def _uses_memory(strategy: str) -> bool:
 def run(out, hand=DEFAULT_HAND, strategy: str = DEFAULT_STRATEGY, objects=None, unseen=None, data=None,
         preset="quick", seed: int = 0, threshold: float | None = None, max_requeues: int | None = None,
         workers: int | None = None, resume: bool = False, progress: bool = True,
-        say: Callable[[str], None] | None = None, stop_after: int | None = None, execution=None) -> dict:
+        say: Callable[[str], None] | None = None, stop_after: int | None = None, execution=None,
+        mesh_params: dict | None = None) -> dict:
     """Run the closed loop into folder `out` (see the module doc); returns the run's summary.
 
     out must not exist (or be empty) unless `resume`, which continues the run there with
     the same inputs and options. stop_after: train at most this many experiences in this
     call, then return (the run stays unfinished; resume continues it). execution: where
     synthesis and judging run (nicag.execution: "local" processes by default, or "ray");
-    the run's numbers are the same on either.
+    the run's numbers are the same on either. mesh_params: the units of the mesh files named
+    in objects and unseen ({"scale": ...} or {"units": "mm"}; see `prepare`).
     """
     from nicag.jobs import Job, claim_folder, input_record, read_job
     from nicag.run.inputs import objects_digest
 
-    setup = prepare(hand, strategy, objects, unseen, data, preset, seed, threshold, max_requeues, workers, execution)
+    setup = prepare(hand, strategy, objects, unseen, data, preset, seed, threshold, max_requeues, workers, execution,
+                    mesh_params)
     out = Path(out)
     inputs = {"objects": {"path": None, "sha256": objects_digest(setup.objects)},
               "unseen": {"path": None, "sha256": objects_digest(setup.unseen)}}
