@@ -58,3 +58,37 @@ def test_an_unwritable_output_folder_is_named(tmp_path, box_file, capsys):
     assert main(["objects", "show", str(box_file), "--render", str(out)]) == 1
     err = capsys.readouterr().err
     assert f"into folder {out.parent}" in err and "Traceback" not in err and ".grasps.png." not in err
+
+
+@pytest.fixture
+def millimetre_folder(tmp_path):
+    folder = tmp_path / "mm"
+    folder.mkdir()
+    trimesh.creation.box((60.0, 50.0, 80.0)).export(folder / "brick.stl")  # 6 x 5 x 8 cm, written in millimetres
+    return folder
+
+
+def test_data_make_refuses_meshes_in_other_units_before_writing(tmp_path, millimetre_folder, capsys):
+    out = tmp_path / "data"
+    args = ["data", "make", "--hand", "dlr_hit2", "--objects", "folder", "--objects-path", str(millimetre_folder),
+            "--out", str(out), "--quiet"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "mm/brick" in err and "brick.stl" in err and "8000 cm across" in err and "--units mm" in err
+    assert not out.exists()
+    assert main(["data", "make", "--hand", "dlr_hit2", "--units", "mm", "--out", str(out)]) == 1
+    assert "--scale and --units are for a folder of meshes" in capsys.readouterr().err
+
+
+def test_run_reads_mesh_units(tmp_path, millimetre_folder, capsys):
+    out = tmp_path / "run"
+    mesh = str(millimetre_folder / "brick.stl")
+    assert main(["run", "--objects", mesh, "--unseen", "none", "--preset", "tiny", "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "--objects: brick" in err and "8000 cm across" in err and "give --scale 0.001 (--units mm)" in err
+    assert not out.exists()
+    from nicag.run.loop import prepare
+
+    for given in (mesh, str(millimetre_folder)):
+        setup = prepare(objects=given, unseen="none", preset="tiny", workers=1, mesh_params={"units": "mm"})
+        np.testing.assert_allclose(setup.objects[0].extents, (0.06, 0.05, 0.08))

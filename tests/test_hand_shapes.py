@@ -20,7 +20,9 @@ from nicag.data.hand_frames import hand_frames
 from nicag.hand_aperture import open_aperture
 
 WIDTH = 0.016  # finger cross-section (m)
-PALM_TOP = 0.02  # the palm box spans z in [0, PALM_TOP]
+PALM_TOP = 0.02  # the palm box (PALM_SIDE square) spans z in [0, PALM_TOP]
+PALM_SIDE = 0.12
+SPREAD = 0.045  # fingers stand this far from the palm's centre line
 
 
 @dataclass
@@ -58,7 +60,7 @@ def hand_urdf(folder, name: str, fingers, *, virtual_frames=(), palm_link=False,
     meshes = folder / "meshes"
     meshes.mkdir(exist_ok=True)
     links, joints = [], []
-    palm = _geometry(kind, (0.1, 0.1, PALM_TOP), (0, 0, PALM_TOP / 2), meshes, "palm")
+    palm = _geometry(kind, (PALM_SIDE, PALM_SIDE, PALM_TOP), (0, 0, PALM_TOP / 2), meshes, "palm")
     if palm_link:  # published hands often put the palm's shape on a link fixed to an empty base
         links += ['<link name="base_link"/>', f'<link name="palm_link">{palm}</link>']
         joints.append('<joint name="base_to_palm" type="fixed"><parent link="base_link"/><child link="palm_link"/>'
@@ -123,10 +125,12 @@ def expected_approach(fingers, flex: float) -> np.ndarray:
     return vector / np.linalg.norm(vector)
 
 
-# (a) three fingers in a row at x = -0.03 curling toward +x, a thumb at x = +0.03 curling
+# (a) three fingers in a row at x = -SPREAD curling toward +x, a thumb at x = +SPREAD curling
 # toward -x; four joints each (abduction and three flexions): 16 joints
-FOUR = [Finger("index", (-0.03, 0.03), (1, 0), abduction=True), Finger("middle", (-0.03, 0.0), (1, 0), abduction=True),
-        Finger("ring", (-0.03, -0.03), (1, 0), abduction=True), Finger("thumb", (0.03, 0.0), (-1, 0), abduction=True)]
+FOUR = [Finger("index", (-SPREAD, 0.03), (1, 0), abduction=True),
+        Finger("middle", (-SPREAD, 0.0), (1, 0), abduction=True),
+        Finger("ring", (-SPREAD, -0.03), (1, 0), abduction=True),
+        Finger("thumb", (SPREAD, 0.0), (-1, 0), abduction=True)]
 VIRTUAL = (("palm_center", (0, 0, 0.01)), ("grasp_site", (0, 0, 0.08)))
 
 
@@ -154,10 +158,12 @@ def test_a_four_fingered_hand_with_virtual_frames(four):
 def test_the_aperture_of_the_open_four_fingered_hand(four):
     # open: fingers straight up; the thumb's tip is farthest from the others' centroid, and the
     # sphere halfway between the thumb and the middle finger touches both inner faces:
-    # diameter = 0.06 between the finger axes less a finger width
+    # diameter = 2 * SPREAD between the finger axes less a finger width (7.4 cm); the index and
+    # ring fingers' edges are sqrt((SPREAD - WIDTH / 2)^2 + (0.03 - WIDTH / 2)^2) = 4.3 cm from
+    # its centre, beyond its 3.7 cm radius
     aperture = open_aperture(four)
     assert aperture.opposing == "thumb_tip" and aperture.others == ("index_tip", "middle_tip", "ring_tip")
-    assert aperture.diameter == pytest.approx(0.06 - WIDTH, abs=1e-9)
+    assert aperture.diameter == pytest.approx(2 * SPREAD - WIDTH, abs=1e-9)
     np.testing.assert_allclose(aperture.centre, [0, 0, PALM_TOP + 0.09], atol=1e-9)
     spec = nicag.HandSpec.from_urdf(four.spec.urdf, metadata={"opposing_finger": "index_tip"})
     assert open_aperture(nicag.load_hand(spec)).opposing == "index_tip"
@@ -167,8 +173,9 @@ def test_the_aperture_of_the_open_four_fingered_hand(four):
 
 
 # (b) collision geometry as mesh files only, no tip frames: the distal links end the fingers
-THREE = [Finger("f1", (-0.03, 0.025), (1, 0), tip_frame=False), Finger("f2", (-0.03, -0.025), (1, 0), tip_frame=False),
-         Finger("thumb", (0.03, 0.0), (-1, 0), tip_frame=False)]
+THREE = [Finger("f1", (-SPREAD, 0.025), (1, 0), tip_frame=False),
+         Finger("f2", (-SPREAD, -0.025), (1, 0), tip_frame=False),
+         Finger("thumb", (SPREAD, 0.0), (-1, 0), tip_frame=False)]
 
 
 @pytest.mark.parametrize("kind", ["stl", "obj"])
@@ -186,7 +193,7 @@ def test_a_hand_of_mesh_files(tmp_path, kind):
 
 # (c) a three-fingered gripper: one motor, every other joint a <mimic> of it; fingers at
 # 120 degrees around the palm centre, each curling toward it: approach +z by symmetry
-GRIPPER = [Finger(f"finger{k}", (0.03 * math.cos(a), 0.03 * math.sin(a)), (-math.cos(a), -math.sin(a)),
+GRIPPER = [Finger(f"finger{k}", (SPREAD * math.cos(a), SPREAD * math.sin(a)), (-math.cos(a), -math.sin(a)),
                   lengths=(0.05, 0.035), mimic_of=None if k == 1 else "finger1_j1", distal_mimic=True)
            for k, a in enumerate((0.0, 2 * math.pi / 3, 4 * math.pi / 3), start=1)]
 
@@ -234,5 +241,21 @@ def test_hands_show_prints_what_was_understood(four):
     approach = expected_approach(FOUR, 0.7)
     assert f"approach: ({' '.join(f'{v + 0.0:.3f}' for v in np.round(approach, 3))}) from the palm" in out
     assert "override: metadata palm_normal" in out
-    assert "open aperture: 4.4 cm, the largest sphere between thumb_tip and index_tip, middle_tip, ring_tip" in out
+    assert "open aperture: 7.4 cm, the largest sphere between thumb_tip and index_tip, middle_tip, ring_tip" in out
     assert "metadata opposing_finger" in out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shape", ["meshes", "mimic"])
+def test_optimization_finds_grasps_of_a_6cm_cylinder(tmp_path, shape):
+    # a small budget (64 poses); both grasps kept passed the success test, with two fingers or more on it
+    from nicag.data.optimize import GraspOptimizer
+    from nicag.objects import as_object
+
+    path = (hand_urdf(tmp_path, "mesh_hand", THREE, kind="stl") if shape == "meshes"
+            else hand_urdf(tmp_path, "mimic_gripper", GRIPPER))
+    cylinder = as_object(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=32), name="test/cylinder")
+    optimizer = GraspOptimizer(nicag.load_hand(path), {"batch_size": 16, "steps": 150, "max_attempts": 64,
+                                                       "give_up_after": 64})
+    result = optimizer.synthesize(cylinder, 2, seed=0, progress=False)
+    assert len(result) == 2, result.rejections
