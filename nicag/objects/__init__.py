@@ -17,11 +17,13 @@ from nicag.errors import InputError, ObjectError, PluginError
 from nicag.objects.convex import convex_parts, default_cache_dir
 from nicag.objects.core import DEFAULT_DENSITY, GraspObject, ObjectSet, as_object
 from nicag.objects.repair import check_watertight, make_watertight
+from nicag.objects.size import ObjectSizeError
 
 __all__ = [
     "DEFAULT_DENSITY",
     "GraspObject",
     "ObjectSet",
+    "ObjectSizeError",
     "as_object",
     "check_watertight",
     "convex_parts",

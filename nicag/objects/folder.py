@@ -61,8 +61,7 @@ def folder(
         raise ObjectError(f"object folder {str(root)!r} is not a directory")
     scale = _resolve_scale(scale, units, size)
     set_name = name or root.resolve().name or "folder"
-    files = sorted(p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
-    chosen = _choose_files(root, files)
+    chosen = _mesh_files(root, pattern)
     if not chosen:
         raise ObjectError(f"no {'/'.join(MESH_SUFFIXES)} files match {pattern!r} under {str(root)!r}")
     makers = []
@@ -89,10 +88,9 @@ def check_folder_sizes(
     scale, before any object is made (its mass is checked when it is made)."""
     objects = folder(path, scale=scale, pattern=pattern, size=size, name=name, density=density, units=units)
     root = Path(path).expanduser()
-    files = sorted(p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
     factor_rule = objects.params["scale"]
     refused = []
-    for object_id, file in sorted(_choose_files(root, files).items()):
+    for object_id, file in sorted(_mesh_files(root, pattern).items()):
         mesh = _read(file, f"{objects.name}/{object_id}")
         longest = float(np.ptp(mesh.vertices, axis=0).max())
         factor = rescale_factor(longest, factor_rule, size)
@@ -172,6 +170,12 @@ def _resolve_scale(scale, units, size) -> float | str:
         raise InputError(f"scale must be a positive number of metres per mesh unit or 'fit', got {scale!r} "
                          f"(units: give units='mm', 'cm' or 'm')")
     return mesh_scale(scale, units)
+
+
+def _mesh_files(root: Path, pattern: str) -> dict[str, Path]:
+    """Object id -> file of the mesh files matching `pattern` under `root`."""
+    files = sorted(p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+    return _choose_files(root, files)
 
 
 def _choose_files(root: Path, files: list[Path]) -> dict[str, Path]:
