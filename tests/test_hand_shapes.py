@@ -216,6 +216,15 @@ def test_a_gripper_with_mimic_joints(tmp_path):
     np.testing.assert_allclose(theta, 0.4)
 
 
+def test_mimic_tags_that_form_a_cycle_are_refused(tmp_path):
+    path = hand_urdf(tmp_path, "cycle", GRIPPER)
+    motor = '<limit lower="0" upper="1.0" effort="1" velocity="1"/></joint>'
+    text = path.read_text().replace(motor, motor.replace("/></joint>", '/><mimic joint="finger2_j1"/></joint>'), 1)
+    path.write_text(text)
+    with pytest.raises(nicag.errors.HandSpecError, match="mimic> tags of joints finger1_j1, finger2_j1 form a cycle"):
+        nicag.HandSpec.from_urdf(path)
+
+
 def test_fingertip_rules_for_side_frames(tmp_path):
     # a sensor frame on a finger's inner link and one beside its tip frame are not fingertips
     path = hand_urdf(tmp_path, "frames", [Finger("f1", (-0.03, 0.0), (1, 0)), Finger("f2", (0.03, 0.0), (-1, 0))])
