@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from nicag.cl.memory import rainbow_select, reservoir_update, uncertainty_scores
+from nicag.cl.memory import rainbow_select, reservoir_update
 from nicag.cl.replay import ReplayStrategy
 
 
@@ -38,7 +38,6 @@ class ERRM(ReplayStrategy):
 
     def update_memory(self):
         pool = self.current_pool()
-        uncertainty = uncertainty_scores(self.model, self.kinematics, pool.samples, self.config.weights,
-                                         self.generator, self.params.perturbations)
+        uncertainty = self.pool_uncertainty(pool)
         keep = rainbow_select(uncertainty, pool.samples.object_index, self.memory.capacity, self.generator)
         self.memory.keep(pool, keep, score=uncertainty[keep])

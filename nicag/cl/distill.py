@@ -30,6 +30,7 @@ from nicag.errors import InputError
 from nicag.losses import LossWeights, kl_between
 
 SCALES = ("nicag", "paper")
+KD_TERMS = ("kd_kl", "kd_vertices", "kd_joints")
 # the paper's weights of the same quantities in its main loss, as read above
 PAPER_MAIN_WEIGHTS = {"kl": 1.0, "vertices": 30.0, "joints": 0.5}
 

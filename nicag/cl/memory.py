@@ -13,9 +13,14 @@ The buffer holds at most `capacity` grasps, each with a reference to its object'
 - `diverse_strongly_learned` (NI-WL-RM-KD): the rest, in descending learnability, taken
   at an interval of |rest| / k, so the kept samples span the learnability range.
 
-Scores (`learnability_scores`, `uncertainty_scores`) are one batched pass over the
-pool, linear in its size: the pool is sorted by object so each cloud is encoded about once
-per batch.
+Both learnability rules rank on the loss itself (learnability exp(-L) falls as L grows):
+exp(-L) is exactly 0 in float64 once L exceeds about 745, so ranking on it would tie every
+such sample and break the ties by pool position. `learnability_scores` (Eq. 2) is for
+reporting.
+
+Scores (`per_sample_loss`, `learnability_scores`, `uncertainty_scores`) are one batched
+pass over the pool, linear in its size: the pool is sorted by object so each cloud is
+encoded about once per batch.
 """
 
 from __future__ import annotations
@@ -153,22 +158,32 @@ def reservoir_update(buffer: MemoryBuffer, samples: SampleSet, name: str, experi
     then grasp number s of the stream (1-based) replaces a random slot with probability
     capacity / s (algorithm R), so every grasp seen is kept with probability capacity / seen."""
     pool = buffer.pool_with(samples, name, experience)
-    slots = list(range(len(buffer)))  # pool positions currently held, by buffer slot
-    for k in range(len(buffer), len(pool)):
-        buffer.seen += 1
-        if len(slots) < buffer.capacity:
-            slots.append(k)
-        else:
-            j = int(torch.randint(buffer.seen, (1,), generator=generator))
-            if j < buffer.capacity:
-                slots[j] = k
+    slots, buffer.seen = reservoir_slots(list(range(len(buffer))), range(len(buffer), len(pool)),
+                                         buffer.capacity, buffer.seen, generator)
     buffer.keep(pool, slots)
 
 
-def weakly_learned(learnability: torch.Tensor, k: int) -> torch.Tensor:
-    """Indices of the k samples of lowest learnability (the weakly learned ones)."""
-    k = min(int(k), len(learnability))
-    return torch.argsort(learnability, stable=True)[:k]
+def reservoir_slots(slots: list, arrivals, capacity: int, seen: int, generator: torch.Generator) -> tuple[list, int]:
+    """Algorithm R on indices: `slots` (the items a reservoir of `capacity` holds after `seen`
+    items of the stream) shown each of `arrivals` in turn. Returns the slots held then and
+    the new count seen; every item of the stream is held with probability capacity / seen."""
+    slots = list(slots)
+    for k in arrivals:
+        seen += 1
+        if len(slots) < capacity:
+            slots.append(k)
+        else:
+            j = int(torch.randint(seen, (1,), generator=generator))
+            if j < capacity:
+                slots[j] = k
+    return slots, seen
+
+
+def weakly_learned(loss: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices of the k samples of lowest learnability: the k of highest loss, most weakly
+    learned first (equal losses in pool order)."""
+    k = min(int(k), len(loss))
+    return torch.argsort(_ranking_key(loss), descending=True, stable=True)[:k]
 
 
 def interval_pick(ordered: torch.Tensor, k: int) -> torch.Tensor:
@@ -179,10 +194,20 @@ def interval_pick(ordered: torch.Tensor, k: int) -> torch.Tensor:
     return ordered[torch.floor(torch.arange(k, dtype=torch.float64) * (n / k)).long()]
 
 
-def diverse_strongly_learned(learnability: torch.Tensor, rest: torch.Tensor, k: int) -> torch.Tensor:
-    """Of the pool items `rest`, k taken in descending learnability at interval |rest| / k."""
-    ordered = rest[torch.argsort(learnability[rest], descending=True, stable=True)]
+def diverse_strongly_learned(loss: torch.Tensor, rest: torch.Tensor, k: int) -> torch.Tensor:
+    """Of the pool items `rest`, k taken in descending learnability (ascending loss) at an
+    interval of |rest| / k, from the most strongly learned on."""
+    ordered = rest[torch.argsort(_ranking_key(loss)[rest], stable=True)]
     return interval_pick(ordered, k)
+
+
+def _ranking_key(loss: torch.Tensor) -> torch.Tensor:
+    """The loss as a float64 ranking key; a NaN loss (a diverged model) is refused."""
+    loss = torch.as_tensor(loss).double()
+    if bool(torch.isnan(loss).any()):
+        bad = torch.nonzero(torch.isnan(loss)).flatten()[:5].tolist()
+        raise InputError(f"learnability ranks on the loss and the loss of samples {bad} is NaN")
+    return loss
 
 
 def rainbow_select(uncertainty: torch.Tensor, groups: torch.Tensor, k: int, generator: torch.Generator,
@@ -224,7 +249,8 @@ def per_sample_loss(model, kinematics, samples: SampleSet, weights, batch_size: 
 
 
 def learnability_scores(model, kinematics, samples: SampleSet, weights) -> torch.Tensor:
-    """Eq. 2 for every sample: exp(-loss) under the model just trained."""
+    """Eq. 2 for every sample: exp(-loss) under the model just trained. For reporting: it
+    is 0 in float64 for every loss above about 745, so rankings use `per_sample_loss`."""
     from nicag.losses import learnability
 
     return learnability(per_sample_loss(model, kinematics, samples, weights).double())
