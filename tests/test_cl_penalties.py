@@ -126,7 +126,8 @@ def test_one_call_replay_and_distillation_equals_separate_calls(hand):
     from nicag.data.samples import SampleSet
 
     stream = tiny_stream(hand, 2, 20)
-    strategy = make_strategy("ni-wl-rm-kd", tiny_model(hand), SMALL_TRAIN, memory_size=12, seed=3)
+    strategy = make_strategy("ni-wl-rm-kd", tiny_model(hand), SMALL_TRAIN, memory_size=12, seed=3,
+                             params={"distill_gate": "none"})  # the gate: tests/test_cl_replay.py
     strategy.train_phase(stream.phase(0))
     strategy.previous = frozen_copy(strategy.model)
     _nudge(strategy.previous, 0.01)
