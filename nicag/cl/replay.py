@@ -112,6 +112,7 @@ class ReplayStrategy(Strategy):
         beside the sampled codes of the rest, and the previous model sees only those."""
         from nicag.data.samples import SampleSet
 
+        self.last_distilled = None
         retrieved, union = self.retrieve_parts(len(batch))
         if self.previous is not None and any(use == DISTILL for use, _ in retrieved):
             return self._replay_and_distill(batch, retrieved, union)
@@ -184,7 +185,8 @@ class ReplayStrategy(Strategy):
 
     def retrieve(self, count: int) -> list[tuple[str, object]]:
         """(use, SampleSet) for each share of `retrieval()` that the buffer can fill, drawn
-        at random, then augmented together (one draw per object cloud) when `augment` is set."""
+        at random, then augmented when `augment` is set (`retrieval_augmentation`; the shares
+        augmented alike together, one draw per object cloud)."""
         retrieved, union = self.retrieve_parts(count)
         return [(use, union.subset(rows)) for use, rows in retrieved]
 
