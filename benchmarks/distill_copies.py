@@ -31,7 +31,7 @@ import torch
 def structured_experience(hand, name: str, shape, m: int, points: int, seed: int):
     """An experience of `m` grasps of `shape` (a trimesh), each wrist on a hemisphere around
     the object with its z axis towards the centre, a random roll, joints near mid-range."""
-    import trimesh  # noqa: F401  (the shapes come from it)
+    import trimesh
 
     from nicag.data.experience import GraspExperience, object_seed, split_labels
     from nicag.grasp import Grasp
@@ -56,7 +56,7 @@ def structured_experience(hand, name: str, shape, m: int, points: int, seed: int
     theta = spec.couple(np.clip(middle + rng.normal(scale=0.15, size=(m, spec.dof)) * (spec.upper - spec.lower),
                                 spec.lower, spec.upper))
     grasps = Grasp(torch.tensor(t), matrix_to_quat(rotation), torch.tensor(theta))
-    cloud, _ = __import__("trimesh").sample.sample_surface(shape, points, seed=seed)
+    cloud, _ = trimesh.sample.sample_surface(shape, points, seed=seed)
     s = object_seed(name, seed)
     return GraspExperience(name=name, points=np.asarray(cloud, dtype=np.float32), grasps=grasps,
                            split=split_labels(m, s), metrics={}, seed=s,
@@ -91,8 +91,8 @@ def teacher_figures(hand, experience, config, draws: int, seed: int) -> None:
     print(f"| stored | {stored.mean():.1f} | {stored.median():.1f} | 1.00 | 1.00 |")
     generator = torch.Generator().manual_seed(seed + 1)
     for name, augmentation in DISTILL_AUGMENTATION.items():
-        losses = torch.stack([per_sample_loss(model, kinematics, augmentation(train, generator), config.weights).double()
-                              for _ in range(draws)])
+        losses = torch.stack([per_sample_loss(model, kinematics, augmentation(train, generator), config.weights)
+                              for _ in range(draws)]).double()
         ratio = losses / stored
         print(f"| {name} | {losses.mean():.1f} | {losses.median():.1f} | {ratio.mean():.2f} | {ratio.median():.2f} |")
 
@@ -111,8 +111,8 @@ def stream_figures(hand, experiences, config, memory_size: int, seed: int, setti
     for gate, copies in settings:
         torch.manual_seed(seed)
         model = GraspCVAE(hand, make_model_config("quick", num_points=experiences[0].points.shape[0]))
-        strategy = make_strategy("ni-wl-rm-kd", model, config, params={"distill_gate": gate, "distill_augmentation": copies},
-                                 memory_size=memory_size, seed=seed)
+        params = {"distill_gate": gate, "distill_augmentation": copies}
+        strategy = make_strategy("ni-wl-rm-kd", model, config, params=params, memory_size=memory_size, seed=seed)
         shares = []
         strategy.on("after_minibatch", lambda s: shares.append(s.last_distilled.double().mean().item())
                     if s.last_distilled is not None and s.experience_index > 0 else None)
@@ -120,8 +120,10 @@ def stream_figures(hand, experiences, config, memory_size: int, seed: int, setti
         strategy.train_stream(GraspStream(experiences))
         model.eval()
         kinematics = hand.kinematics(dtype=torch.float32)
-        test = [per_sample_loss(model, kinematics, e.samples("test"), config.weights).mean().item() for e in experiences]
-        print(f"| {gate} | {copies} | {np.mean(test):.1f} | {np.mean(shares):.2f} | {time.perf_counter() - start:.0f} |")
+        test = [per_sample_loss(model, kinematics, e.samples("test"), config.weights).mean().item()
+                for e in experiences]
+        seconds = time.perf_counter() - start
+        print(f"| {gate} | {copies} | {np.mean(test):.1f} | {np.mean(shares):.2f} | {seconds:.0f} |")
 
 
 def main() -> None:
@@ -135,7 +137,8 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=4)
     parser.add_argument("--memory", type=int, default=48)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--object", type=int, default=0, help="the object the teacher learns: 0 a box, 1 a cylinder, 2 a flat box")
+    parser.add_argument("--object", type=int, default=0,
+                        help="the object the teacher learns: 0 a box, 1 a cylinder, 2 a flat box")
     parser.add_argument("--stream", action="store_true", help="also learn the stream under each setting")
     parser.add_argument("--settings", type=int, default=len(SETTINGS), help="with --stream: the first N settings")
     parser.add_argument("--skip-teacher", action="store_true", help="with --stream: only the stream figures")

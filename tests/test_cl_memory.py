@@ -187,7 +187,8 @@ def test_ni_wl_rd_reservoir_half_holds_each_stream_grasp_with_probability_half_c
                 random_half = strategy.memory.grasps.theta[strategy.memory.part == STRONG, 0].round().long()
                 if trial == 0:
                     weak = tags(strategy.memory.samples(strategy.memory.part_index(WEAK)))
-                    others = sorted(set(tags(pool.samples)) - set(random_half.tolist()), key=lambda t: -float(losses[t]))
+                    outside = set(tags(pool.samples)) - set(random_half.tolist())
+                    others = sorted(outside, key=lambda t: -float(losses[t]))
                     assert weak == others[:5] and len(random_half) == 5
             count[random_half.numpy()] += 1
     expected = trials * 5 / 80

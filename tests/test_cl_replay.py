@@ -88,7 +88,8 @@ def test_lambda_replay_weighs_the_replayed_rows_only(dlr):
         assert set(low) == set(high) and "replay" in low
         for key in low:
             ratio = 4.0 if key == "replay" else 1.0
-            assert float(high[key].detach()) == pytest.approx(ratio * float(low[key].detach()), rel=1e-5), (name, extra, key)
+            expected = ratio * float(low[key].detach())
+            assert float(high[key].detach()) == pytest.approx(expected, rel=1e-5), (name, extra, key)
 
 
 def test_no_distillation_at_the_first_experience_and_the_teacher_is_the_model_the_last_one_ended_with(dlr):
