@@ -41,7 +41,8 @@ def test_distillation_is_zero_against_itself_and_positive_otherwise(dlr):
 
 def test_distillation_weights_carry_table_1_over_and_literally():
     w = distillation_weights(0.1, 30, 0.5, "nicag", LossWeights(), dof=20)
-    assert w == DistillationWeights(kl=LossWeights().kl * 0.1, vertices=LossWeights().vertices, joints=LossWeights().joints)
+    # LossWeights: kl 2, vertices 1e4, joints 10; times 0.1 / 1, 30 / 30, 0.5 / 0.5
+    assert (w.kl, w.vertices, w.joints) == pytest.approx((0.2, 1e4, 10.0))
     doubled = distillation_weights(0.2, 60, 1.0)
     assert doubled.kl == pytest.approx(2 * w.kl) and doubled.vertices == 2 * w.vertices and doubled.joints == 2 * w.joints
     assert distillation_weights(0.1, 30, 0.5, "paper", dof=20) == DistillationWeights(0.1, 30, 10.0)
