@@ -97,7 +97,8 @@ def teacher_figures(hand, experience, config, draws: int, seed: int) -> None:
         print(f"| {name} | {losses.mean():.1f} | {losses.median():.1f} | {ratio.mean():.2f} | {ratio.median():.2f} |")
 
 
-SETTINGS = (("none", "so3"), ("teacher_better", "so3"), ("teacher_better", "vertical"), ("teacher_better", "upright"))
+# the literal reading first, then the defaults, then each choice alone
+SETTINGS = (("none", "so3"), ("teacher_better", "vertical"), ("teacher_better", "so3"), ("none", "vertical"))
 
 
 def stream_figures(hand, experiences, config, memory_size: int, seed: int, settings=SETTINGS) -> None:

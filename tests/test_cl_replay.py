@@ -129,7 +129,8 @@ def _strong_only_step(dlr, gate):
     strategy.model.eval()
     state = strategy.generator.get_state()
     torch.manual_seed(0)
-    terms = strategy.minibatch_losses(tiny_experiences(dlr, 2, 20)[1].samples("train").subset(torch.arange(8)))
+    batch = tiny_experiences(dlr, 2, 20)[1].samples("train").subset(torch.arange(8))
+    terms = {key: value.detach() for key, value in strategy.minibatch_losses(batch).items()}
     strategy.generator.set_state(state)
     [(use, rows)], union = strategy.retrieve_parts(8)  # the step's own draw again
     assert use == DISTILL
@@ -152,7 +153,7 @@ def test_the_gate_distils_where_the_teacher_is_better_and_replays_the_rest(dlr):
     kd = distillation_loss(strategy.model, strategy.previous, kinematics,
                            retrieved.subset(torch.nonzero(expected).flatten()), strategy.kd_weights())
     for key, value in kd.items():
-        assert float(terms[key]) == pytest.approx(float(value), rel=1e-4), key
+        assert float(terms[key]) == pytest.approx(float(value.detach()), rel=1e-4), key
 
 
 def test_without_the_gate_every_strong_row_is_distilled_and_none_replayed(dlr):
@@ -160,7 +161,7 @@ def test_without_the_gate_every_strong_row_is_distilled_and_none_replayed(dlr):
     assert bool(strategy.last_distilled.all()) and "replay" not in terms
     kd = distillation_loss(strategy.model, strategy.previous, strategy.kinematics, retrieved, strategy.kd_weights())
     for key, value in kd.items():
-        assert float(terms[key]) == pytest.approx(float(value), rel=1e-4), key
+        assert float(terms[key]) == pytest.approx(float(value.detach()), rel=1e-4), key
 
 
 def test_a_teacher_equal_to_the_student_distils_nothing():
