@@ -164,14 +164,14 @@ def test_without_the_gate_every_strong_row_is_distilled_and_none_replayed(dlr):
         assert float(terms[key]) == pytest.approx(float(value.detach()), rel=1e-4), key
 
 
-def test_a_teacher_equal_to_the_student_distils_nothing():
-    """Ties go to replay: the teacher must explain a row strictly better."""
+def test_the_gate_sends_ties_to_replay():
+    """The teacher must explain a row strictly better (student losses 3, 1, 2 against the
+    teacher's 1, 1, 2.5: only the first row); without the gate every row is distilled."""
     from nicag.cl.replay import ReplayStrategy
 
-    loss = torch.tensor([3.0, 1.0, 2.0])
-    mask = ReplayStrategy.distill_rows(torch.tensor([1.0, 1.0, 2.5]), loss)
-    assert mask.tolist() == [True, False, False]
-    assert ReplayStrategy.distill_rows(None, loss).tolist() == [True, True, True]
+    student = torch.tensor([3.0, 1.0, 2.0])
+    assert ReplayStrategy.distill_rows(torch.tensor([1.0, 1.0, 2.5]), student).tolist() == [True, False, False]
+    assert ReplayStrategy.distill_rows(None, student).tolist() == [True, True, True]
 
 
 def test_distillation_terms_equal_numbers_worked_out_by_hand(dlr):
