@@ -112,6 +112,12 @@ def evaluate_loss(model, kinematics, samples: SampleSet, weights: LossWeights = 
                        ("total", "vertices", "joints", "translation", "rotation", "kl")))
 
 
+def sharing(model):
+    """The model's `sharing_point_features()` block, or nothing for a model without one."""
+    share = getattr(model, "sharing_point_features", None)
+    return share() if share is not None and torch.is_grad_enabled() else nullcontext()
+
+
 STATE_FORMAT = "nicag-training-state"
 
 
@@ -238,12 +244,13 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
                 if config.augmentation is not None:
                     batch = config.augmentation(batch, generator)
                 hooks.before_minibatch(batch)
-                losses = hooks.minibatch_losses(model, kinematics, batch, config.weights)
-                if "current" not in losses:
-                    raise InputError(f"{type(hooks).__name__}.minibatch_losses must give the batch's own loss as "
-                                     f"'current'; it gave {', '.join(map(repr, losses)) or 'nothing'}")
-                if config.physics.active:  # the same terms for every strategy, on the batch's own grasps
-                    losses.update(physics_losses(model, kinematics, batch, config.physics))
+                with sharing(model):
+                    losses = hooks.minibatch_losses(model, kinematics, batch, config.weights)
+                    if "current" not in losses:
+                        raise InputError(f"{type(hooks).__name__}.minibatch_losses must give the batch's own loss as "
+                                         f"'current'; it gave {', '.join(map(repr, losses)) or 'nothing'}")
+                    if config.physics.active:  # the same terms for every strategy, on the batch's own grasps
+                        losses.update(physics_losses(model, kinematics, batch, config.physics))
                 hooks.before_backward(losses)
                 optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()

@@ -118,11 +118,32 @@ def test_generate_respects_limits_couplings_and_seed(dlr):
     assert torch.allclose(batch.q.norm(dim=-1), torch.ones(2, 5))
 
 
-def test_oversampling_keeps_the_most_self_consistent_draws_in_order(dlr):
+def test_oversampling_keeps_the_draws_of_lowest_grasp_energy_in_order(dlr):
+    """The energy, worked out here from the unweighted terms of each of the 12 draws."""
+    from nicag.model.physics import GENERATION_WEIGHTS, grasp_terms, hand_body
+
     torch.manual_seed(0)
     model = GraspCVAE(dlr, TINY).eval()
     every = model.generate(cloud(), 12, generator=torch.Generator().manual_seed(3), oversample=1)
     kept = model.generate(cloud(), 4, generator=torch.Generator().manual_seed(3), oversample=3)  # the same 12 codes
+    kin = dlr.kinematics(dtype=torch.float32)
+    free = every.theta.index_select(-1, model.free_index)
+    terms = grasp_terms(kin, hand_body(dlr), every, free, model.lower[model.free_index], model.upper[model.free_index],
+                        cloud()[None], torch.zeros(12, dtype=torch.long))
+    energy = sum(getattr(GENERATION_WEIGHTS, name) * value for name, value in terms.items())
+    chosen = [int((every.theta - row).abs().sum(-1).argmin()) for row in kept.theta]
+    assert chosen == sorted(chosen) and len(set(chosen)) == 4  # distinct draws, in the order drawn
+    rest = [k for k in range(12) if k not in chosen]
+    assert float(energy[chosen].max()) <= float(energy[rest].min()) + 1e-5
+    with pytest.raises(InputError, match="unknown selection"):
+        model.generate(cloud(), 2, select="best")
+
+
+def test_oversampling_by_consistency_keeps_the_most_self_consistent_draws_in_order(dlr):
+    torch.manual_seed(0)
+    model = GraspCVAE(dlr, TINY).eval()
+    every = model.generate(cloud(), 12, generator=torch.Generator().manual_seed(3), oversample=1)
+    kept = model.generate(cloud(), 4, generator=torch.Generator().manual_seed(3), oversample=3, select="consistency")
     error = model.reconstruction_error(cloud()[None], every, torch.zeros(12, dtype=torch.long))
     assert error.shape == (12,) and (error >= 0).all()
     chosen = [int((every.theta - row).abs().sum(-1).argmin()) for row in kept.theta]

@@ -63,6 +63,8 @@ def test_training_validates_and_returns_the_averaged_weights(dlr, tmp_path):
     # the kept weights are the average, not the optimizer's own last weights
     assert any(not torch.equal(final[key], state["model"][key]) for key in final)
     # and validation judged them: the best record is the returned model's loss
-    best = min(r["val_total"] for r in history)
+    from nicag.train import best_record
+
+    best = best_record(history)["val_total"]
     kin = dlr.kinematics(dtype=torch.float32)
     assert abs(float(evaluate_loss(model, kin, samples).total.mean()) - best) < 1e-3 * best

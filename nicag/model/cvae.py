@@ -4,6 +4,7 @@ refinement)."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,13 +111,30 @@ class GraspCVAE(nn.Module):
         (nicag.model.canonical) before encoding, and its grasps are encoded and decoded in
         that frame: the model is then equivariant to turning the object upright.
         """
-        frames = upright_frames(points) if self.config.canonical_heading else None
-        cloud = points if frames is None else points @ frames.transpose(-1, -2)
-        features = self.point_encoder(cloud / self.config.point_scale)
+        shared = getattr(self, "_shared_clouds", None)
+        if shared is not None and id(points) in shared and shared[id(points)][0] is points:
+            _, features, frames = shared[id(points)]
+        else:
+            frames = upright_frames(points) if self.config.canonical_heading else None
+            cloud = points if frames is None else points @ frames.transpose(-1, -2)
+            features = self.point_encoder(cloud / self.config.point_scale)
+            if shared is not None:
+                shared[id(points)] = (points, features, frames)
         if object_index is not None:
             features = features.index_select(0, object_index)
             frames = None if frames is None else frames.index_select(0, object_index)
         return features, frames
+
+    @contextmanager
+    def sharing_point_features(self):
+        """Within the block, a cloud tensor passed again is not encoded again: its features
+        (and their graph) are reused. One training step scores its batch's reconstructions
+        and the training terms in two passes over the same clouds; the point encoder runs once."""
+        self._shared_clouds = {}
+        try:
+            yield
+        finally:
+            self._shared_clouds = None
 
     # ---- grasp <-> network vectors ----------------------------------------------------------
     def grasp_vector(self, grasp: Grasp, frames: torch.Tensor | None = None) -> torch.Tensor:
