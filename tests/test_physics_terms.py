@@ -238,3 +238,24 @@ def test_the_mean_grasp_detector_flags_a_model_at_the_mean_grasp_and_not_one_tha
     assert not stalled(history), [round(r["val_total"] / baseline, 2) for r in history[::10]]
     assert not history[-1]["at_mean_grasp"]
     assert all(r["val_baseline"] == pytest.approx(baseline, rel=1e-5) for r in history)
+
+
+def test_one_point_encoder_pass_per_step_gives_the_gradients_of_two(dlr):
+    """The reconstruction loss and the training terms over the same clouds: encoding the
+    clouds once (sharing_point_features) gives the gradients of encoding them twice."""
+    from nicag.losses import model_loss
+
+    samples = _one_object_samples(dlr, 6)
+    kin = dlr.kinematics(dtype=torch.float32)
+    grads = []
+    for shared in (False, True):
+        torch.manual_seed(0)
+        model = GraspCVAE(dlr, TINY)
+        torch.manual_seed(1)
+        block = model.sharing_point_features() if shared else torch.enable_grad()
+        with block:
+            loss = model_loss(model, kin, samples.points, samples.grasps, samples.object_index).total.mean()
+            terms = physics_losses(model, kin, samples, PhysicsWeights(hand_in_object=0.0))
+        (loss + sum(terms.values())).backward()
+        grads.append([p.grad.clone() for p in model.point_encoder.parameters()])
+    assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(*grads))
