@@ -69,7 +69,7 @@ TRAIN_PRESETS = {
 
 # a validation reconstruction loss above this share of the mean-grasp baseline's has not
 # left the mean grasp: a model that predicts each object's mean grasp scores 1.0 by
-# definition, and every model that learned its grasps scored below 0.5 on the quick stream
+# definition; the quick stream's models that learned their grasps ended near 0.07
 MEAN_GRASP_SHARE = 0.8
 
 

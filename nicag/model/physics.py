@@ -39,8 +39,10 @@ class PhysicsWeights:
 
     prior_draws: grasps decoded from prior codes per training grasp (0: the terms score
     reconstructions only). cloud_points: object points that the object-in-hand term
-    checks (an even subset of each cloud). The defaults were chosen on validation data by
-    the sweep in benchmarks/README.md ("Training terms"); see docs/model.md.
+    checks (an even subset of each cloud). The defaults are set from the terms' sizes (a
+    1 cm overlap of one sphere costs about what a 1 cm reconstruction error does); the
+    model trained with them beside one trained without is in benchmarks/README.md
+    ("Training terms"); see docs/model.md.
     """
 
     hand_in_object: float = 100.0
