@@ -73,9 +73,11 @@ class PhysicsWeights:
 
 
 OFF = PhysicsWeights(**{name: 0.0 for name in TERMS}, prior_draws=0)
-# what `GraspCVAE.generate` ranks its draws by: the same terms; a grasp that starts inside
-# the object fails the headline test whatever else it does, so penetration weighs most
-GENERATION_WEIGHTS = PhysicsWeights(hand_in_object=100.0, object_in_hand=100.0, contact=10.0, self_penetration=100.0,
+# what `GraspCVAE.generate` ranks its draws by: the same terms. Penetration weighs most (a
+# grasp that starts inside the object fails the headline test whatever else it does), and
+# contact half as much: on the quick stream's seen objects, contact 10, 50 and 200 kept
+# grasps that held 34%, 49% and 48% (benchmarks/README.md, "Training terms")
+GENERATION_WEIGHTS = PhysicsWeights(hand_in_object=100.0, object_in_hand=100.0, contact=50.0, self_penetration=100.0,
                                     joint_limits=10.0, cloud_points=512)
 
 
