@@ -88,7 +88,7 @@ def best_record(history: list[dict]) -> dict | None:
     """The record of the epoch whose weights training returned (the best monitored loss)."""
     if not history:
         return None
-    return min(history, key=lambda r: r.get("monitored", r.get("val_total", r["train_loss"])))
+    return min(history, key=lambda r: r.get("monitored", r.get("val_total", r.get("train_loss", math.inf))))
 
 
 def stalled(history: list[dict]) -> bool:

@@ -237,22 +237,26 @@ def test_si_floor_and_cap_act_where_they_should():
 
 def test_si_path_waits_until_training_leaves_the_mean_grasp(dlr):
     """path_from "learned": with no importance yet, the path begins after the first epoch
-    whose loss is at most half the first epoch's (nicag.train.stalled), at the weights of
-    that moment; "experience" begins it at the experience's first step."""
+    that has left the mean grasp (nicag.train.stalled: the best validation loss under 0.8
+    of the mean-grasp baseline, here 12), at the weights of that moment; "experience"
+    begins it at the experience's first step."""
     waiting = make_strategy("si", tiny_model(dlr), SMALL_TRAIN)
     literal = make_strategy("si", tiny_model(dlr), SMALL_TRAIN, params={"path_from": "experience"})
     for strategy in (waiting, literal):
         strategy.before_experience()
     assert not waiting.si.on_path and literal.si.on_path
-    waiting.history = [{"val_total": 10.0}]
+    def record(loss):
+        return {"val_total": loss, "val_kl": 0.0, "val_baseline": 12.0}
+
+    waiting.history = [record(13.0)]
     waiting.after_epoch()
-    waiting.history.append({"val_total": 6.0})
+    waiting.history.append(record(10.0))
     waiting.after_epoch()
-    assert not waiting.si.on_path  # 6 > 10 / 2: still near the mean grasp
+    assert not waiting.si.on_path  # 10 >= 0.8 x 12: still at the mean grasp
     waiting.before_backward()
     waiting.after_update()  # a step before the path begins adds nothing
     _nudge(waiting.model, 1e-3)
-    waiting.history.append({"val_total": 5.0})
+    waiting.history.append(record(5.0))
     waiting.after_epoch()
     assert waiting.si.on_path
     assert all(torch.equal(waiting.si.start[n], p.detach()) for n, p in waiting.model.named_parameters())

@@ -116,7 +116,7 @@ def test_finger_contact_sums_each_fingers_nearest_pad():
     0 and 0.03, finger 1's at 0.02 and 0.05: 0 + 0.02 (worked by hand)."""
     xs, ys = np.meshgrid(np.linspace(-0.1, 0.1, 81), np.linspace(-0.1, 0.1, 81))
     cloud = torch.tensor(np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)])[None]
-    pads = torch.tensor([[[0.0, 0.0, 0.0], [0.01, 0.0, 0.03], [0.05, 0.0, 0.02], [0.05, 0.05, 0.05]]])
+    pads = torch.tensor([[[0.0, 0.0, 0.0], [0.01, 0.0, 0.03], [0.05, 0.0, 0.02], [0.05, 0.05, 0.05]]], dtype=torch.float64)
     distance = terms.cloud_distance(pads, cloud)
     assert torch.allclose(distance, torch.tensor([[0.0, 0.03, 0.02, 0.05]], dtype=torch.float64), atol=1e-9)
     assert math.isclose(float(terms.finger_contact(distance, torch.tensor([0, 0, 1, 1]), 2)[0]), 0.02, abs_tol=1e-9)
