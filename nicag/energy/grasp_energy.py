@@ -61,7 +61,6 @@ class GraspEnergy:
         self.multiplier = torch.tensor([c.multiplier for c in spec.couplings], dtype=dtype)
         self.offset = torch.tensor([c.offset for c in spec.couplings], dtype=dtype)
         self.dof = spec.dof
-        self.pad_link = self.body.pad_link
 
     def theta(self, free: torch.Tensor) -> torch.Tensor:
         """(B, dof) joint vectors: the free joints, and their followers through the couplings."""

@@ -65,8 +65,13 @@ class PhysicsWeights:
                                  f"integer, got {value!r}")
 
     @property
+    def active_terms(self) -> tuple[str, ...]:
+        """The terms with a positive weight, in TERMS order."""
+        return tuple(name for name in TERMS if getattr(self, name) > 0)
+
+    @property
     def active(self) -> bool:
-        return any(getattr(self, name) > 0 for name in TERMS)
+        return bool(self.active_terms)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -130,6 +135,15 @@ def grasp_terms(kinematics, body, grasps: Grasp, free: torch.Tensor, lower, uppe
     return out
 
 
+def _model_terms(model, kinematics, grasps: Grasp, clouds, cloud_index, fields, which) -> dict[str, torch.Tensor]:
+    """grasp_terms for a GraspCVAE's grasps, with its hand, free joints and limits."""
+    grasps = grasps.to(dtype=kinematics.dtype)
+    free = grasps.theta.index_select(-1, model.free_index)
+    lower, upper = model.lower[model.free_index], model.upper[model.free_index]
+    return grasp_terms(kinematics, hand_body(model.hand), grasps, free, lower, upper, clouds, cloud_index,
+                       None if fields is None else fields.to(kinematics.dtype), which)
+
+
 def physics_losses(model, kinematics, batch, weights: PhysicsWeights, sample: bool = True) -> dict[str, torch.Tensor]:
     """{term: weighted mean} over the batch's reconstructions and `weights.prior_draws`
     prior grasps per row, for every term with a positive weight (see the module docstring).
@@ -137,7 +151,7 @@ def physics_losses(model, kinematics, batch, weights: PhysicsWeights, sample: bo
     The reconstructions draw z from q(z | P, g) when `sample` (as training does), else
     decode its mean. One pass of the point encoder serves both.
     """
-    which = tuple(name for name in TERMS if getattr(weights, name) > 0)
+    which = weights.active_terms
     if not which:
         return {}
     recon, prior = model.reconstruct_and_draw(batch.points, batch.grasps, batch.object_index, weights.prior_draws,
@@ -146,11 +160,7 @@ def physics_losses(model, kinematics, batch, weights: PhysicsWeights, sample: bo
     index = batch.object_index if prior is None else torch.cat(
         [batch.object_index, batch.object_index.repeat_interleave(weights.prior_draws)])
     clouds = _even_subset(batch.points.to(kinematics.dtype), weights.cloud_points)
-    fields = getattr(batch, "fields", None)
-    free = grasps.theta.index_select(-1, model.free_index)
-    lower, upper = model.lower[model.free_index], model.upper[model.free_index]
-    values = grasp_terms(kinematics, hand_body(model.hand), grasps.to(dtype=kinematics.dtype), free, lower, upper,
-                         clouds, index, None if fields is None else fields.to(kinematics.dtype), which)
+    values = _model_terms(model, kinematics, grasps, clouds, index, getattr(batch, "fields", None), which)
     return {name: getattr(weights, name) * value.mean() for name, value in values.items()}
 
 
@@ -186,16 +196,10 @@ def grasp_energy(model, grasps: Grasp, clouds: torch.Tensor, fields=None,
     kinematics = model.hand.kinematics(dtype=torch.float32, device=clouds.device)
     flat = Grasp(grasps.t.reshape(-1, 3), grasps.q.reshape(-1, 4), grasps.theta.reshape(count * draws, -1))
     index = torch.arange(count, device=clouds.device).repeat_interleave(draws)
-    which = tuple(name for name in TERMS if getattr(weights, name) > 0)
     subset = _even_subset(clouds.to(torch.float32), weights.cloud_points)
-    fields = None if fields is None else fields.to(torch.float32)
-    lower, upper = model.lower[model.free_index], model.upper[model.free_index]
-    body = hand_body(model.hand)
     parts = []
     for start in range(0, len(index), chunk):
         rows = slice(start, start + chunk)
-        g = flat[rows].to(dtype=torch.float32)
-        values = grasp_terms(kinematics, body, g, g.theta.index_select(-1, model.free_index), lower, upper, subset,
-                             index[rows], fields, which)
+        values = _model_terms(model, kinematics, flat[rows], subset, index[rows], fields, weights.active_terms)
         parts.append(sum(getattr(weights, name) * value for name, value in values.items()))
     return torch.cat(parts).reshape(count, draws)
