@@ -74,23 +74,37 @@ def train(dataset, folder: Path, name: str, epochs: int | None, seed: int):
     return model, history
 
 
-def judge(model, hand, objects, n, seed, sim_config):
+ROWS = ("own", "every draw", "refined", "random wrist refined")
+
+
+def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None):
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
+    from nicag.grasp import Grasp
     from nicag.model.generate import generate_grasps
     from nicag.refine import refine_grasps
 
-    rows = {"own": [], "every draw": [], "refined": [], "random wrist refined": []}
+    judged = {name: [] for name in rows}
     for k, obj in enumerate(objects):
-        own = generate_grasps(model, obj, n=n, seed=seed + k)
-        rows["own"].append(evaluate_grasps(hand, obj, own, sim_config=sim_config))
-        rows["every draw"].append(evaluate_grasps(hand, obj, generate_grasps(model, obj, n=n, seed=seed + k, oversample=1),
-                                                  sim_config=sim_config))
-        rows["refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, own, seed=seed + k),
-                                               sim_config=sim_config))
-        wrists = random_wrist_grasps(hand, obj, n, seed=seed + k)
-        rows["random wrist refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, wrists, seed=seed + k),
-                                                            sim_config=sim_config))
-    return {name: summarize(q) for name, q in rows.items()}
+        if files and obj.name in files:
+            # a mesh file: generated from the file as a user would, in its own frame, then
+            # moved into the centred frame the simulation works in
+            placed = generate_grasps(model, files[obj.name], n=n, seed=seed + k)
+            own = Grasp(placed.t - placed.t.new_tensor(obj.origin), placed.q, placed.theta)
+        else:
+            own = generate_grasps(model, obj, n=n, seed=seed + k)
+        if "own" in judged:
+            judged["own"].append(evaluate_grasps(hand, obj, own, sim_config=sim_config))
+        if "every draw" in judged:
+            draws = generate_grasps(model, obj, n=n, seed=seed + k, oversample=1)
+            judged["every draw"].append(evaluate_grasps(hand, obj, draws, sim_config=sim_config))
+        if "refined" in judged:
+            judged["refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, own, seed=seed + k),
+                                                     sim_config=sim_config))
+        if "random wrist refined" in judged:
+            wrists = random_wrist_grasps(hand, obj, n, seed=seed + k)
+            judged["random wrist refined"].append(
+                evaluate_grasps(hand, obj, refine_grasps(hand, obj, wrists, seed=seed + k), sim_config=sim_config))
+    return {name: summarize(q) for name, q in judged.items()}
 
 
 def main() -> None:
@@ -103,6 +117,12 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, help="override the quick preset's epochs")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-judge", action="store_true", help="train only")
+    parser.add_argument("--scans", metavar="DIR",
+                        help="also judge the mesh files in DIR (real scans, each in its own frame) as a split")
+    parser.add_argument("--splits", nargs="+", default=["seen", "unseen", "scans"],
+                        help="which splits to judge (scans only with --scans)")
+    parser.add_argument("--rows", nargs="+", default=list(ROWS), choices=ROWS,
+                        help="which grasps to judge (an ablation may judge the own grasps only)")
     args = parser.parse_args()
 
     from nicag.data.storage import open_dataset
@@ -115,6 +135,13 @@ def main() -> None:
     hand = dataset.hand()
     seen = [dataset.experience(name).object() for name in dataset.order]
     unseen = list(load_object_set("adversarial", n=args.unseen, seed=args.seed + 1))
+    splits, files = {"seen": seen, "unseen": unseen}, {}
+    if args.scans:
+        from nicag.objects import is_mesh_file, load_object
+
+        paths = sorted(str(f) for f in Path(args.scans).iterdir() if is_mesh_file(str(f)))
+        splits["scans"] = [load_object(f) for f in paths]
+        files = {obj.name: f for obj, f in zip(splits["scans"], paths)}
     out = Path(args.out)
     for name in args.configs:
         start = time.perf_counter()
@@ -125,13 +152,15 @@ def main() -> None:
                 "val_baseline": best["val_baseline"], "at_mean_grasp": best["at_mean_grasp"],
                 **{k: v for k, v in best.items() if k.startswith("val_") and k not in ("val_total", "val_kl")}}
         if not args.no_judge:
-            line["seen"] = judge(model, hand, seen, args.n, args.seed, sim_config)
-            line["unseen"] = judge(model, hand, unseen, args.n, args.seed, sim_config)
+            for split in args.splits:
+                if split in splits:
+                    line[split] = judge(model, hand, splits[split], args.n, args.seed, sim_config, args.rows, files)
         line["seconds"] = time.perf_counter() - start
-        (out / name / "result.json").write_text(json.dumps(line, indent=1))
+        judged = "_".join(sorted(k for k in splits if k in line))
+        (out / name / f"result_{judged}.json").write_text(json.dumps(line, indent=1))
         print(f"== {name}: {len(history)} epochs, best {best['epoch']}, val L {best['val_total']:.1f} "
               f"(baseline {best['val_baseline']:.1f}, at mean grasp: {best['at_mean_grasp']})", flush=True)
-        for split in ("seen", "unseen"):
+        for split in splits:
             for row, s in line.get(split, {}).items():
                 print(f"{split:<7}{row:<22} SR {100 * s['success_rate']:5.1f}  paper SR {100 * s['paper_success_rate']:5.1f}"
                       f"  dirs {s['directions_held']:.2f}  depth {s['penetration_depth_cm']:.2f} cm"

@@ -96,12 +96,55 @@ def test_local_refinement_starts_near_found_grasps_and_they_hold(dlr, cylinder):
     assert all(any(torch.equal(c, p) for p in contacts) for c in lcontacts)
 
 
+def _grip_axes(optimizer, r6):
+    """(B, 3) the open grip's direction in the object frame: from the other fingers' mean
+    pad to the opposing finger's last pad at the pregrasp."""
+    from nicag.rotations import rot6d_to_matrix
+
+    grip = torch.tensor(optimizer._grip)
+    axes = rot6d_to_matrix(r6) @ (grip / grip.norm())
+    return axes
+
+
+def test_orientations_turn_the_grip_across_a_slabs_thin_side(dlr):
+    # a 3 x 20 x 20 cm slab: its width along a unit axis a is 3|a_x| + 20|a_y| + 20|a_z| cm,
+    # below the 8.8 cm grip only for axes near x, which few uniform draws give
+    slab = as_object(trimesh.creation.box((0.03, 0.2, 0.2)), name="test/slab")
+    widths = {}
+    for draws in (1, 16):
+        optimizer = GraspOptimizer(dlr, FAST | {"direction_draws": draws})
+        _, r6, _, _ = optimizer.initial_poses(slab, 256, torch.Generator().manual_seed(0))
+        axes = _grip_axes(optimizer, r6)
+        widths[draws] = axes.abs() @ torch.tensor([0.03, 0.2, 0.2], dtype=axes.dtype)
+    grip = float(torch.tensor(GraspOptimizer(dlr, FAST)._grip).norm())
+    assert 0.08 < grip < 0.1
+    fits_uniform, fits_chosen = ((widths[d] <= grip).double().mean() for d in (1, 16))
+    assert fits_uniform < 0.1 and fits_chosen > 0.3 and fits_chosen > 4 * fits_uniform
+    assert widths[16].mean() < 0.6 * widths[1].mean()
+
+
+def test_centred_poses_put_the_grip_midpoint_on_the_objects_centre(dlr):
+    box = as_object(trimesh.creation.box((0.06, 0.09, 0.12)), name="test/box")
+    optimizer = GraspOptimizer(dlr, FAST | {"centred_share": 1.0, "aim_spread": 0.0, "standoff": (0.0, 0.0),
+                                            "preshape": (0.0, 0.0), "joint_noise": 0.0})
+    t, r6, free, contacts = optimizer.initial_poses(box, 8, torch.Generator().manual_seed(3))
+    energy = optimizer.energy(box, dtype=torch.float64)
+    # every pad outside the opposing finger, and the opposing finger's last one, posed by the energy
+    others = torch.as_tensor(optimizer._others).expand(8, -1)
+    fingers = energy.pads(t, r6, free, others).mean(1)
+    thumb = energy.pads(t, r6, free, contacts[:, :1])[:, 0]
+    assert torch.allclose((fingers + thumb) / 2, torch.zeros(3, dtype=torch.float64), atol=1e-6)
+    # and the object lies between them: the grip spans the box's 6 cm side or more
+    assert ((thumb - fingers).norm(dim=-1) > 0.06).all()
+
+
 @pytest.mark.parametrize("changes, field", [
     ({"batch_size": 0}, "batch_size"), ({"steps": 1.5}, "steps"), ({"w_pen": -1.0}, "w_pen"),
     ({"field_pitch": 0.0}, "field_pitch"), ({"standoff": (0.02, 0.0)}, "standoff"),
     ({"temperature": (0.1, 1.0)}, "temperature"), ({"preshape": (0.0, 2.0)}, "preshape"),
     ({"sim": {"no_such_field": 1}}, "SimConfig"), ({"local_fraction": 1.5}, "local_fraction"),
     ({"local_step": 0.0}, "local_step"), ({"perturb_rotation": -0.1}, "perturb_rotation"),
+    ({"direction_draws": 0}, "direction_draws"), ({"centred_share": 1.5}, "centred_share"),
 ])
 def test_bad_config_values_are_refused_by_name(changes, field):
     with pytest.raises(InputError, match=field):

@@ -133,3 +133,30 @@ def test_sim_eval_judges_grasps_in_the_mesh_files_frame(dlr, tmp_path, capsys):
     assert verdicts(tmp_path / "cylinder_moved.stl", tmp_path / "wrap_moved.npz", "--mesh-frame") == centred
     assert "--mesh-frame is deprecated" in capsys.readouterr().err
     assert verdicts(tmp_path / "cylinder.stl", tmp_path / "wrap_moved.npz") == [(False, "no contact", False)]
+
+
+def test_generate_and_sim_eval_read_a_mesh_in_millimetres(dlr, tmp_path, capsys):
+    # the same 5 x 6 x 12 cm box written in millimetres and 0.3 m off the origin: refused
+    # by its size without --units, and with --units mm the grasps agree with the file in metres
+    save_checkpoint(GraspCVAE(dlr, TINY), tmp_path / "run" / "model.pt")
+    box = trimesh.creation.box(extents=(0.05, 0.06, 0.12))
+    box.apply_translation(OFFSET)
+    box.export(tmp_path / "metres.stl")
+    box.apply_scale(1000.0)
+    box.export(tmp_path / "millimetres.stl")
+    generate = ("generate", "--checkpoint", str(tmp_path / "run"), "-n", "4", "--seed", "1")
+    assert _main(*generate, "--object", str(tmp_path / "millimetres.stl"), "--out", str(tmp_path / "no.npz")) == 1
+    assert "--units mm" in capsys.readouterr().err and not (tmp_path / "no.npz").exists()
+    assert _main(*generate, "--object", str(tmp_path / "millimetres.stl"), "--units", "mm",
+                 "--out", str(tmp_path / "mm.npz")) == 0
+    assert _main(*generate, "--object", str(tmp_path / "metres.stl"), "--out", str(tmp_path / "m.npz")) == 0
+    mm, m = np.load(tmp_path / "mm.npz"), np.load(tmp_path / "m.npz")
+    assert np.allclose(mm["origin"], OFFSET, atol=1e-5) and np.allclose(mm["t"], m["t"], atol=1e-4)
+    evaluate = ("sim", "eval", "--grasps", str(tmp_path / "mm.npz"), "--quiet")
+    assert _main(*evaluate, "--object", str(tmp_path / "millimetres.stl")) == 1
+    assert "--units mm" in capsys.readouterr().err
+    assert _main(*evaluate, "--object", str(tmp_path / "millimetres.stl"), "--scale", "0.001") == 0
+    out = capsys.readouterr()
+    assert "success rate" in out.out and "are these grasps for this object?" not in out.err
+    assert _main(*evaluate, "--object", "household/mug_03", "--units", "mm") == 1
+    assert "--scale and --units apply to a mesh file; 'household/mug_03' is an object name" in capsys.readouterr().err

@@ -202,6 +202,20 @@ def test_seams_and_inverted_faces_are_repaired():
     assert repaired.is_watertight and repaired.volume == pytest.approx(sphere.volume)
 
 
+def test_a_dangling_triangle_on_an_edge_is_removed():
+    # a 5 cm cube with one triangle hanging off an edge, as scans carry them: that edge is
+    # then shared by three faces and the fin's other two edges are open
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    a, b = box.edges_unique[0]
+    tip = len(box.vertices)
+    vertices = np.vstack([box.vertices, 2 * box.vertices[[a, b]].mean(0)])  # outward, off the edge's line
+    finned = trimesh.Trimesh(vertices, np.vstack([box.faces, [[a, b, tip]]]), process=False)
+    assert not finned.is_watertight
+    repaired = make_watertight(finned, "finned_box")
+    assert repaired.is_watertight and len(repaired.faces) == 12
+    assert repaired.volume == pytest.approx(0.05 ** 3) and "removed 1 dangling face" in repaired.metadata["repairs"]
+
+
 def test_large_hole_is_refused_with_the_name():
     can = trimesh.creation.cylinder(0.03, 0.1, sections=32)
     open_can = trimesh.Trimesh(can.vertices, can.faces[can.face_normals[:, 2] < 0.99], process=False)

@@ -6,7 +6,7 @@ import sys
 
 
 def add_parser(sub) -> None:
-    from nicag.cli.options import count
+    from nicag.cli.options import add_mesh_scale_options, count
 
     train = sub.add_parser("train", help="train the grasp model IID-Offline on a dataset (resumable)")
     train.add_argument("--data", required=True, metavar="DIR", help="a dataset folder made by `nicag data make`")
@@ -26,10 +26,11 @@ def add_parser(sub) -> None:
     gen.add_argument("--object", required=True,
                      help="a mesh file (.obj, .stl, .ply, .off; grasps in its own frame) or an object name "
                           "like household/mug_03 (grasps in its centred frame)")
+    add_mesh_scale_options(gen)
     gen.add_argument("-n", type=int, default=20, help="grasps to generate (default 20)")
     gen.add_argument("--seed", type=int, default=0, help="seed of the drawn codes (default 0)")
     gen.add_argument("--oversample", type=int, metavar="K",
-                     help="draw K codes per grasp and keep the most self-consistent (default 5; 1 keeps every draw)")
+                     help="draw K codes per grasp and keep those of lowest grasp energy (default 5; 1 keeps every draw)")
     gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta, frame, origin, ...)")
     gen.add_argument("--render", metavar="PNG", help="also draw the grasps on the object")
     gen.set_defaults(run=run_generate)
@@ -77,12 +78,13 @@ def run_generate(args) -> int:
     from nicag.model.checkpoint import load_checkpoint
     from nicag.model.cvae import DEFAULT_OVERSAMPLE
     from nicag.model.generate import generate_grasps, save_grasps
-    from nicag.objects import grasp_frame_origin, is_mesh_file, load_object
+    from nicag.cli.options import load_option_object
+    from nicag.objects import grasp_frame_origin, is_mesh_file
 
     if args.n < 1:
         raise InputError(f"-n must be at least 1, got {args.n}")
     model = load_checkpoint(args.checkpoint)
-    obj = load_object(args.object)
+    obj = load_option_object(args.object, args)
     oversample = DEFAULT_OVERSAMPLE if args.oversample is None else args.oversample
     centred = generate_grasps(model, obj, n=args.n, seed=args.seed, oversample=oversample)
     # written in the mesh's own frame (a file's, or a named object's canonical one), with

@@ -75,3 +75,15 @@ def mesh_scale_params(args, fit: bool = False) -> dict:
     if params.get("scale") != "fit":
         mesh_scale(params.get("scale"), params.get("units"))  # a bad or disagreeing pair is named now
     return params
+
+
+def load_option_object(spec: str, args):
+    """The object an `--object` option names, a mesh file read with --scale / --units
+    (InputError when those are given for an object name, which has its own size)."""
+    from nicag.errors import InputError
+    from nicag.objects import is_mesh_file, load_object
+
+    params = mesh_scale_params(args)
+    if params and not is_mesh_file(spec):
+        raise InputError(f"--scale and --units apply to a mesh file; {spec!r} is an object name")
+    return load_object(spec, **params)

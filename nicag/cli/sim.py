@@ -13,7 +13,7 @@ RENDER_LIMIT = 16  # pictures in a --render grid; each is simulated again to dra
 
 def add_parser(sub) -> None:
     """Register `nicag sim` and its actions on an argparse subparsers object."""
-    from nicag.cli.options import add_execution_options, count
+    from nicag.cli.options import add_execution_options, add_mesh_scale_options, count
 
     parser = sub.add_parser("sim", help="grasp simulation (the success test)")
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
@@ -26,6 +26,7 @@ def add_parser(sub) -> None:
     evaluate.add_argument("--grasps", required=True, metavar="FILE",
                           help=".npz with t (N,3), q (N,4) w-x-y-z, theta (N,dof), or one array 'grasps' "
                                "(N, 7+dof); or a .npy (N, 7+dof)")
+    add_mesh_scale_options(evaluate)
     evaluate.add_argument("--mesh-frame", action="store_true",
                           help="deprecated, no effect: grasps for a mesh file are always in its own frame")
     evaluate.add_argument("--render", metavar="PNG",
@@ -97,12 +98,13 @@ def load_grasps(path, dof: int, hand_name: str | None = None):
     return grasps
 
 
-def load_sim_object(spec: str):
+def load_sim_object(spec: str, args):
     """(the object named by `--object`, centred at its centre of mass; where that centre
     lies in the frame the grasps are given in: see `nicag.objects.grasp_frame_origin`)."""
-    from nicag.objects import grasp_frame_origin, load_object
+    from nicag.cli.options import load_option_object
+    from nicag.objects import grasp_frame_origin
 
-    obj = load_object(spec)
+    obj = load_option_object(spec, args)
     return obj, grasp_frame_origin(spec, obj)
 
 
@@ -136,7 +138,7 @@ def run_eval(args) -> int:
               "in its own frame", file=sys.stderr)
     hand = load_hand(args.hand)
     given = load_grasps(args.grasps, hand.spec.dof, hand.spec.name)
-    obj, origin = load_sim_object(args.object)
+    obj, origin = load_sim_object(args.object, args)
     recorded = recorded_origin(args.grasps)
     if recorded is not None and np.abs(recorded - origin).max() > 1e-5:  # 10 um: a resaved file still agrees
         print(f"warning: {args.grasps} was written for a mesh whose centre of mass lies at "

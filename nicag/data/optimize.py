@@ -3,10 +3,14 @@
 One batch of candidates is made in four steps:
 
 1. initialization: per pose an approach direction d (uniform on the sphere) and a roll
-   about it; the palm normal along d, the grasp centre on the line through a point near
-   the object's centre (`aim_spread` of its extents), the object's face toward the hand
-   `standoff` before the mean pad of the open fingers (the opposing finger's pads then
-   lie beyond the object, so that closing wraps the hand around it); the
+   about it, of `direction_draws` such draws the first whose open grip (the line from the
+   other fingers' mean pad to the opposing finger's last pad) is at least as long as the
+   object is wide along it (else the narrowest); the palm normal along d, the grasp
+   centre on the line through a point near the object's centre (`aim_spread` of its
+   extents); then either the object's face toward the hand `standoff` before the mean
+   pad of the open fingers (the opposing finger's pads then lie beyond the object, so
+   that closing wraps the hand around it) or, for a share `centred_share` of the poses,
+   the grip's midpoint on that point, moved `standoff` back along d; the
    fingers at the pre-grasp blended toward closed by `preshape`, each free joint moved by
    up to `joint_noise` of its range; `contacts` pads chosen per pose, the opposing
    finger's (the thumb's) last pad and `contacts - 1` pads of other fingers at random;
@@ -45,9 +49,9 @@ import numpy as np
 from nicag.data.synthesis import Synthesizer, SynthesisResult, SynthesizerConfig, _grasps, _metrics, budget_spent, judge_candidate
 from nicag.errors import InputError
 
-_COUNTS = ("batch_size", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
+_COUNTS = ("batch_size", "direction_draws", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
            "field_samples", "local_steps")
-_NON_NEGATIVE = ("local_fraction", "aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
+_NON_NEGATIVE = ("local_fraction", "centred_share", "aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
                  "noise", "perturb_translation", "perturb_rotation", "perturb_joints", "max_pad_distance", "max_field_depth", "max_self_penetration", "max_penetration_depth")
 _POSITIVE = ("local_step", "step_translation", "step_rotation", "step_joints", "final_step", "rms_decay", "field_pitch",
              "field_margin", "penetration_pitch")
@@ -67,6 +71,8 @@ class OptimizeConfig(SynthesizerConfig):
     pad_links: int = 2  # last links of each finger that carry a pad
     # initialization
     aim_spread: float = 0.1  # std of the aim point, as a fraction of the object's extents
+    direction_draws: int = 8  # hand orientations drawn per pose; the first whose grip the object fits is kept
+    centred_share: float = 0.5  # poses whose open grip is centred on the aim point, not the fingers at the face
     standoff: tuple = (-0.01, 0.01)  # gap between the open fingers' pads and the object's face
     preshape: tuple = (0.0, 0.3)  # blend from the pre-grasp toward the closed configuration
     joint_noise: float = 0.1  # each free joint moved by up to this fraction of its range
@@ -111,7 +117,7 @@ class OptimizeConfig(SynthesizerConfig):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
                 raise InputError(f"OptimizeConfig.{name} must be a non-negative integer, got {value!r}")
             object.__setattr__(self, name, int(value))
-        for name in ("batch_size", "contacts", "pad_links", "field_samples"):
+        for name in ("batch_size", "direction_draws", "contacts", "pad_links", "field_samples"):
             if getattr(self, name) < 1:
                 raise InputError(f"OptimizeConfig.{name} must be at least 1, got {getattr(self, name)!r}")
         for name in _NON_NEGATIVE + _POSITIVE:
@@ -121,8 +127,9 @@ class OptimizeConfig(SynthesizerConfig):
             if value < 0 or (name in _POSITIVE and value == 0):
                 raise InputError(f"OptimizeConfig.{name} must be {'positive' if name in _POSITIVE else 'non-negative'}"
                                  f", got {value!r}")
-        if not 0 <= self.local_fraction <= 1:
-            raise InputError(f"OptimizeConfig.local_fraction must be in [0, 1], got {self.local_fraction!r}")
+        for name in ("local_fraction", "centred_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise InputError(f"OptimizeConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.final_step <= 1 or not self.rms_decay < 1:
             raise InputError("OptimizeConfig.final_step must be in (0, 1] and rms_decay in (0, 1)")
         for name in ("standoff", "preshape", "temperature"):
@@ -180,6 +187,8 @@ class GraspOptimizer(Synthesizer):
         own = np.flatnonzero((self.spheres.pad_finger == self.spheres.opposing) & self.spheres.pad_distal)
         self._anchor, self._others = int(own[-1]), others
         self._finger_pads = _pad_centre(self.hand, self.spheres, others)
+        # the open grip: from the other fingers' pads to the opposing finger's last pad
+        self._grip = _pad_centre(self.hand, self.spheres, np.array([self._anchor])) - self._finger_pads
         # joint steps are in radians; a prismatic joint moves by that share of its range
         # instead (0.05 m a step would cross a gripper's whole stroke)
         spec = self.hand.spec
@@ -215,19 +224,18 @@ class GraspOptimizer(Synthesizer):
         def uniform(*shape):
             return torch.rand(shape, generator=generator, dtype=dtype)
 
-        d = torch.randn(batch, 3, generator=generator, dtype=dtype)
-        d = d / d.norm(dim=-1, keepdim=True)
-        approach = torch.tensor(frames.approach, dtype=dtype)
-        align = _rotation_between(approach.expand(batch, 3), d)
-        roll = axis_angle_to_matrix(d, uniform(batch) * 2 * math.pi)
-        rotation = roll @ align
         vertices = torch.tensor(np.asarray(obj.mesh.vertices), dtype=dtype)
+        d, rotation = self._orientations(vertices, batch, generator)
         extents = torch.tensor(np.asarray(obj.extents), dtype=dtype)
         aim = torch.randn(batch, 3, generator=generator, dtype=dtype) * c.aim_spread * extents
         face = ((aim[:, None] - vertices[None]) * d[:, None]).sum(-1).amax(-1)  # object's extent toward the hand
         standoff = c.standoff[0] + (c.standoff[1] - c.standoff[0]) * uniform(batch)
-        # the object's face `standoff` before the fingers' pads, the aim point on their line
-        t = aim - rotation @ torch.tensor(self._finger_pads, dtype=dtype) - (face + standoff)[:, None] * d
+        # the object's face `standoff` before the fingers' pads, the aim point on their line,
+        at_face = aim - rotation @ torch.tensor(self._finger_pads, dtype=dtype) - (face + standoff)[:, None] * d
+        # or the open grip's midpoint on the aim point: a box as wide as the grip needs the
+        # opposing finger as near its face as the others are to theirs
+        centred = aim - rotation @ torch.tensor(self._finger_pads + self._grip / 2, dtype=dtype) - standoff[:, None] * d
+        t = torch.where((uniform(batch) < c.centred_share)[:, None], centred, at_face)
         free = torch.tensor([spec.index(n) for n in spec.free_joints])
         span = torch.tensor(np.where(np.isfinite(spec.upper - spec.lower), spec.upper - spec.lower, math.pi))[free]
         lower, upper = torch.tensor(spec.lower)[free], torch.tensor(spec.upper)[free]
@@ -236,6 +244,34 @@ class GraspOptimizer(Synthesizer):
         theta = pregrasp + blend * (closed - pregrasp) + (2 * uniform(batch, len(free)) - 1) * c.joint_noise * span
         theta = torch.minimum(torch.maximum(theta, lower), upper)
         return t, matrix_to_rot6d(rotation), theta, self.contact_picks(batch, generator)
+
+    def _orientations(self, vertices, batch: int, generator) -> tuple:
+        """(d (batch, 3), rotation (batch, 3, 3)): approach directions uniform on the sphere
+        with a uniform roll about them; of `direction_draws` draws per pose the first whose
+        open grip spans the object (its width along the grip axis at most the grip's length)
+        is kept, else the one where the object is narrowest. One draw is the plain uniform
+        start; more draws spare a box or a can the poses whose grip meets its wide side."""
+        import torch
+
+        from nicag.rotations import axis_angle_to_matrix
+
+        dtype, draws = vertices.dtype, self.config.direction_draws
+        d = torch.randn(batch * draws, 3, generator=generator, dtype=dtype)
+        d = d / d.norm(dim=-1, keepdim=True)
+        roll = torch.rand(batch * draws, generator=generator, dtype=dtype) * 2 * math.pi
+        approach = torch.tensor(self.frames.approach, dtype=dtype)
+        rotation = axis_angle_to_matrix(d, roll) @ _rotation_between(approach.expand(len(d), 3), d)
+        if draws == 1:
+            return d, rotation
+        grip = torch.tensor(self._grip, dtype=dtype)
+        axis = rotation @ (grip / grip.norm())
+        along = vertices @ axis.T  # (V, batch * draws)
+        width = (along.amax(0) - along.amin(0)).reshape(batch, draws)
+        fits = width <= float(np.linalg.norm(self._grip))
+        # the first fitting draw (draws are independent, so the first is a uniform pick among them)
+        pick = torch.where(fits.any(-1), fits.double().argmax(-1), width.argmin(-1))
+        index = torch.arange(batch) * draws + pick
+        return d[index], rotation[index]
 
     def contact_picks(self, batch: int, generator):
         """(batch, contacts) pad indices a pose pulls onto the object: the opposing finger's

@@ -2,8 +2,10 @@
 
 Penetration depth and volume, inside tests and mass properties all need a closed
 surface. The repairs here only join what is already meant to be joined (coincident
-vertices, duplicate or zero-area faces, flipped triangles) and close holes of three or
-four edges; anything larger is refused, because guessing a surface would change the shape.
+vertices, duplicate or zero-area faces, flipped triangles), drop dangling triangles that
+enclose nothing (a "fin": a face hanging off an edge of the surface by that one edge, its
+other two edges open, as scans often carry) and close holes of three or four edges;
+anything larger is refused, because guessing a surface would change the shape.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ def make_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
     """A watertight, consistently wound, outward-facing copy of `mesh`, or ObjectError.
 
     Steps: drop textures and normals, merge coincident vertices, remove degenerate and
-    duplicate faces and unused vertices, fill holes of at most four edges, fix winding
+    duplicate faces, dangling faces (fins) and unused vertices, fill holes of at most four edges, fix winding
     and orientation. What changed the surface is listed, one phrase per repair, in the
     result's `metadata["repairs"]` (empty when the mesh was sound). Raises ObjectError naming `name` and the problem if the vertices are
     not finite, the mesh stays open, its winding is inconsistent, or it encloses no volume.
@@ -40,6 +42,9 @@ def make_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
         repaired.update_faces(keep())
         if len(repaired.faces) < before:
             repairs.append(f"removed {_count(before - len(repaired.faces), what + ' face')}")
+    fins = _drop_fins(repaired)
+    if fins:
+        repairs.append(f"removed {_count(fins, 'dangling face')}")
     repaired.remove_unreferenced_vertices()
     if len(repaired.faces) == 0:
         raise ObjectError(f"{name}: every face is degenerate (zero area)")
@@ -58,6 +63,22 @@ def make_watertight(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
             repairs.append(f"turned {_count(turned, 'face')} to face outward")
     repaired.metadata["repairs"] = repairs
     return check_watertight(repaired, name)
+
+
+def _drop_fins(mesh: trimesh.Trimesh) -> int:
+    """Remove faces with two open edges whose third edge three or more faces share (a
+    triangle hanging off the surface); repeated, since removing one can expose another.
+    Returns how many were removed."""
+    removed = 0
+    while len(mesh.faces):
+        _, index, uses = np.unique(mesh.edges_sorted, axis=0, return_inverse=True, return_counts=True)
+        per_face = uses[index.reshape(-1)].reshape(-1, 3)
+        fin = ((per_face == 1).sum(1) == 2) & ((per_face > 2).sum(1) == 1)
+        if not fin.any():
+            break
+        removed += int(fin.sum())
+        mesh.update_faces(~fin)
+    return removed
 
 
 def _count(n: int, what: str) -> str:
