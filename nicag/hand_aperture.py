@@ -24,12 +24,15 @@ APERTURE_SAMPLES = 129  # odd, so the midpoint of the segment is one of the cent
 @dataclass(frozen=True)
 class Aperture:
     """diameter (m); centre (3,) of the largest sphere, in the hand base frame; opposing:
-    the fingertip link of the opposing finger; others: the fingertip links it opposes."""
+    the fingertip link of the opposing finger; others: the fingertip links it opposes;
+    axis (3,): the unit vector from the opposing fingertip to the others' centroid, the
+    line the object is held across."""
 
     diameter: float
     centre: np.ndarray
     opposing: str
     others: tuple[str, ...]
+    axis: np.ndarray
 
 
 def opposing_finger(hand, tips: np.ndarray) -> int:
@@ -76,4 +79,5 @@ def open_aperture(hand) -> Aperture:
     radius = np.where(inside, 0.0, distance)
     best = int(np.argmax(radius))
     links = spec.fingertip_links
-    return Aperture(2.0 * float(radius[best]), centres[best], links[k], tuple(links[:k] + links[k + 1:]))
+    axis = (others - tips[k]) / max(float(np.linalg.norm(others - tips[k])), 1e-12)
+    return Aperture(2.0 * float(radius[best]), centres[best], links[k], tuple(links[:k] + links[k + 1:]), axis)

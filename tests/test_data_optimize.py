@@ -96,46 +96,61 @@ def test_local_refinement_starts_near_found_grasps_and_they_hold(dlr, cylinder):
     assert all(any(torch.equal(c, p) for p in contacts) for c in lcontacts)
 
 
-def _grip_axes(optimizer, r6):
-    """(B, 3) the open grip's direction in the object frame: from the other fingers' mean
-    pad to the opposing finger's last pad at the pregrasp."""
+def _posed_tips(hand, t, r6):
+    """(B, F, 3) the fingertips of the open hand (its pregrasp) at wrists (t, r6), posed
+    by the kinematics: the world frame of the poses."""
     from nicag.rotations import rot6d_to_matrix
 
-    grip = torch.tensor(optimizer._grip)
-    axes = rot6d_to_matrix(r6) @ (grip / grip.norm())
-    return axes
+    tips = hand.kinematics(dtype=torch.float64).fingertips(torch.tensor(hand.spec.pregrasp))  # (F, 3)
+    return torch.einsum("bij,fj->bfi", rot6d_to_matrix(r6), tips) + t[:, None]
 
 
-def test_orientations_turn_the_grip_across_a_slabs_thin_side(dlr):
+def test_orientations_turn_the_open_hand_across_a_slabs_thin_side(dlr):
     # a 3 x 20 x 20 cm slab: its width along a unit axis a is 3|a_x| + 20|a_y| + 20|a_z| cm,
-    # below the 8.8 cm grip only for axes near x, which few uniform draws give
+    # below the hand's 8.1 cm aperture only for axes near x, which few uniform draws give
     slab = as_object(trimesh.creation.box((0.03, 0.2, 0.2)), name="test/slab")
     widths = {}
     for draws in (1, 16):
         optimizer = GraspOptimizer(dlr, FAST | {"direction_draws": draws})
-        _, r6, _, _ = optimizer.initial_poses(slab, 256, torch.Generator().manual_seed(0))
-        axes = _grip_axes(optimizer, r6)
+        t, r6, _, _ = optimizer.initial_poses(slab, 256, torch.Generator().manual_seed(0))
+        tips = _posed_tips(dlr, t, r6)
+        thumb, others = tips[:, 0], tips[:, 1:].mean(1)  # the thumb is the first finger
+        axes = (others - thumb) / (others - thumb).norm(dim=-1, keepdim=True)
         widths[draws] = axes.abs() @ torch.tensor([0.03, 0.2, 0.2], dtype=axes.dtype)
-    grip = float(torch.tensor(GraspOptimizer(dlr, FAST)._grip).norm())
-    assert 0.08 < grip < 0.1
-    fits_uniform, fits_chosen = ((widths[d] <= grip).double().mean() for d in (1, 16))
+    aperture = GraspOptimizer(dlr, FAST).aperture.diameter
+    assert 0.07 < aperture < 0.09
+    fits_uniform, fits_chosen = ((widths[d] <= aperture).double().mean() for d in (1, 16))
     assert fits_uniform < 0.1 and fits_chosen > 0.3 and fits_chosen > 4 * fits_uniform
     assert widths[16].mean() < 0.6 * widths[1].mean()
 
 
-def test_centred_poses_put_the_grip_midpoint_on_the_objects_centre(dlr):
+def test_centred_poses_put_the_object_between_thumb_and_fingers(dlr):
     box = as_object(trimesh.creation.box((0.06, 0.09, 0.12)), name="test/box")
-    optimizer = GraspOptimizer(dlr, FAST | {"centred_share": 1.0, "aim_spread": 0.0, "standoff": (0.0, 0.0),
-                                            "preshape": (0.0, 0.0), "joint_noise": 0.0})
-    t, r6, free, contacts = optimizer.initial_poses(box, 8, torch.Generator().manual_seed(3))
-    energy = optimizer.energy(box, dtype=torch.float64)
-    # every pad outside the opposing finger, and the opposing finger's last one, posed by the energy
-    others = torch.as_tensor(optimizer._others).expand(8, -1)
-    fingers = energy.pads(t, r6, free, others).mean(1)
-    thumb = energy.pads(t, r6, free, contacts[:, :1])[:, 0]
-    assert torch.allclose((fingers + thumb) / 2, torch.zeros(3, dtype=torch.float64), atol=1e-6)
-    # and the object lies between them: the grip spans the box's 6 cm side or more
-    assert ((thumb - fingers).norm(dim=-1) > 0.06).all()
+    optimizer = GraspOptimizer(dlr, FAST | {"centred_share": 1.0, "aim_spread": 0.0, "standoff": (0.0, 0.0)})
+    t, r6, _, _ = optimizer.initial_poses(box, 8, torch.Generator().manual_seed(3))
+    tips = _posed_tips(dlr, t, r6)
+    thumb, others = tips[:, 0], tips[:, 1:].mean(1)
+    # the box's centre (the origin) lies on the segment from the thumb's tip to the other
+    # fingertips' centroid, at least 3 cm (the box's half width) from either end
+    u = others - thumb
+    along = (-thumb * u).sum(-1) / u.square().sum(-1)
+    off_line = (-thumb - along[:, None] * u).norm(dim=-1)
+    assert (off_line < 1e-6).all()
+    assert ((along * u.norm(dim=-1)) > 0.03).all() and (((1 - along) * u.norm(dim=-1)) > 0.03).all()
+
+
+def test_the_reach_is_judged_after_refinement_once_a_grasp_is_found(dlr, cylinder):
+    # 60 grasps out of 64 poses are out of reach after the first 16 at any acceptance a
+    # fresh batch gives; once one grasp is found, the search still runs a batch that refines
+    # it before it gives up
+    optimizer = GraspOptimizer(dlr, FAST | {"give_up_after": 16, "max_attempts": 64})
+    result = optimizer.synthesize(cylinder, 60, seed=5, progress=False, required=60)
+    assert len(result) >= 1 and result.stopped == "out of reach"
+    assert result.attempts > 16 and result.metrics["refined"].astype(bool).any()
+    # an object no grasp of the hand can hold stops as soon as before, after one batch
+    wide = as_object(trimesh.creation.box((0.3, 0.3, 0.3)), name="test/wide_box")
+    nothing = optimizer.synthesize(wide, 60, seed=5, progress=False, required=60)
+    assert len(nothing) == 0 and nothing.attempts == 16 and nothing.stopped == "out of reach"
 
 
 @pytest.mark.parametrize("changes, field", [

@@ -3,14 +3,15 @@
 One batch of candidates is made in four steps:
 
 1. initialization: per pose an approach direction d (uniform on the sphere) and a roll
-   about it, of `direction_draws` such draws the first whose open grip (the line from the
-   other fingers' mean pad to the opposing finger's last pad) is at least as long as the
-   object is wide along it (else the narrowest); the palm normal along d, the grasp
-   centre on the line through a point near the object's centre (`aim_spread` of its
-   extents); then either the object's face toward the hand `standoff` before the mean
-   pad of the open fingers (the opposing finger's pads then lie beyond the object, so
-   that closing wraps the hand around it) or, for a share `centred_share` of the poses,
-   the grip's midpoint on that point, moved `standoff` back along d; the
+   about it, of `direction_draws` such draws the first where the object is no wider
+   along the open aperture's axis (from the opposing fingertip to the others,
+   `nicag.hand_aperture`) than the aperture (else the narrowest); the palm normal along
+   d, the grasp centre on the line through a point near the object's centre
+   (`aim_spread` of its extents); then either the object's face toward the hand
+   `standoff` before the mean pad of the open fingers (the opposing finger's pads then
+   lie beyond the object, so that closing wraps the hand around it) or, for a share
+   `centred_share` of the poses, the aperture's centre on that point, moved `standoff`
+   back along d; the
    fingers at the pre-grasp blended toward closed by `preshape`, each free joint moved by
    up to `joint_noise` of its range; `contacts` pads chosen per pose, the opposing
    finger's (the thumb's) last pad and `contacts - 1` pads of other fingers at random;
@@ -32,7 +33,8 @@ temperature: near a grasp that holds, most poses hold too, for a tenth of the an
 
 Batches go on until `n_grasps` grasps are kept, `max_attempts` poses are spent, or from
 `give_up_after` poses on the grasps still required are out of reach even at
-`reach_optimism` times the acceptance so far. Every random draw comes from the seed (one
+`reach_optimism` times the acceptance so far (judged, once any grasp is found, only after
+a batch has refined some: an object that gave nothing stops as soon as before). Every random draw comes from the seed (one
 generator per batch) and torch runs on one thread here, so a seed gives the same grasps.
 """
 
@@ -71,8 +73,8 @@ class OptimizeConfig(SynthesizerConfig):
     pad_links: int = 2  # last links of each finger that carry a pad
     # initialization
     aim_spread: float = 0.1  # std of the aim point, as a fraction of the object's extents
-    direction_draws: int = 8  # hand orientations drawn per pose; the first whose grip the object fits is kept
-    centred_share: float = 0.5  # poses whose open grip is centred on the aim point, not the fingers at the face
+    direction_draws: int = 8  # hand orientations drawn per pose; the first the open hand spans is kept
+    centred_share: float = 0.5  # poses with the open hand's cavity centred on the aim point, not the fingers at the face
     standoff: tuple = (-0.01, 0.01)  # gap between the open fingers' pads and the object's face
     preshape: tuple = (0.0, 0.3)  # blend from the pre-grasp toward the closed configuration
     joint_noise: float = 0.1  # each free joint moved by up to this fraction of its range
@@ -187,8 +189,11 @@ class GraspOptimizer(Synthesizer):
         own = np.flatnonzero((self.spheres.pad_finger == self.spheres.opposing) & self.spheres.pad_distal)
         self._anchor, self._others = int(own[-1]), others
         self._finger_pads = _pad_centre(self.hand, self.spheres, others)
-        # the open grip: from the other fingers' pads to the opposing finger's last pad
-        self._grip = _pad_centre(self.hand, self.spheres, np.array([self._anchor])) - self._finger_pads
+        # the open hand's largest cavity between the opposing finger and the others: the
+        # object is met across its axis, centred on it
+        from nicag.hand_aperture import open_aperture
+
+        self.aperture = open_aperture(self.hand)
         # joint steps are in radians; a prismatic joint moves by that share of its range
         # instead (0.05 m a step would cross a gripper's whole stroke)
         spec = self.hand.spec
@@ -232,9 +237,9 @@ class GraspOptimizer(Synthesizer):
         standoff = c.standoff[0] + (c.standoff[1] - c.standoff[0]) * uniform(batch)
         # the object's face `standoff` before the fingers' pads, the aim point on their line,
         at_face = aim - rotation @ torch.tensor(self._finger_pads, dtype=dtype) - (face + standoff)[:, None] * d
-        # or the open grip's midpoint on the aim point: a box as wide as the grip needs the
-        # opposing finger as near its face as the others are to theirs
-        centred = aim - rotation @ torch.tensor(self._finger_pads + self._grip / 2, dtype=dtype) - standoff[:, None] * d
+        # or the open hand's cavity centred on the aim point: a box as wide as the opening
+        # needs the opposing finger as near its face as the others are to theirs
+        centred = aim - rotation @ torch.tensor(self.aperture.centre, dtype=dtype) - standoff[:, None] * d
         t = torch.where((uniform(batch) < c.centred_share)[:, None], centred, at_face)
         free = torch.tensor([spec.index(n) for n in spec.free_joints])
         span = torch.tensor(np.where(np.isfinite(spec.upper - spec.lower), spec.upper - spec.lower, math.pi))[free]
@@ -247,10 +252,10 @@ class GraspOptimizer(Synthesizer):
 
     def _orientations(self, vertices, batch: int, generator) -> tuple:
         """(d (batch, 3), rotation (batch, 3, 3)): approach directions uniform on the sphere
-        with a uniform roll about them; of `direction_draws` draws per pose the first whose
-        open grip spans the object (its width along the grip axis at most the grip's length)
-        is kept, else the one where the object is narrowest. One draw is the plain uniform
-        start; more draws spare a box or a can the poses whose grip meets its wide side."""
+        with a uniform roll about them; of `direction_draws` draws per pose the first that
+        the open hand spans (the object's width along the aperture's axis at most the
+        aperture) is kept, else the one where the object is narrowest. One draw is the plain
+        uniform start; more draws spare a box or a can the poses that meet its wide side."""
         import torch
 
         from nicag.rotations import axis_angle_to_matrix
@@ -263,11 +268,10 @@ class GraspOptimizer(Synthesizer):
         rotation = axis_angle_to_matrix(d, roll) @ _rotation_between(approach.expand(len(d), 3), d)
         if draws == 1:
             return d, rotation
-        grip = torch.tensor(self._grip, dtype=dtype)
-        axis = rotation @ (grip / grip.norm())
+        axis = rotation @ torch.tensor(self.aperture.axis, dtype=dtype)
         along = vertices @ axis.T  # (V, batch * draws)
         width = (along.amax(0) - along.amin(0)).reshape(batch, draws)
-        fits = width <= float(np.linalg.norm(self._grip))
+        fits = width <= self.aperture.diameter
         # the first fitting draw (draws are independent, so the first is a uniform pick among them)
         pick = torch.where(fits.any(-1), fits.double().argmax(-1), width.argmin(-1))
         index = torch.arange(batch) * draws + pick
@@ -379,7 +383,7 @@ class GraspOptimizer(Synthesizer):
         rows: list[tuple] = []
         found: list[tuple] = []  # the optimizer's parameters of every kept grasp, for local refinement
         rejections: dict[str, int] = {}
-        attempts = simulated = 0
+        attempts = simulated = local_judged = 0
         required = 1 if required is None else max(1, min(int(required), n_grasps))
 
         def reject(reason: str) -> None:
@@ -389,7 +393,13 @@ class GraspOptimizer(Synthesizer):
         stopped, batch_index = "enough grasps", 0
         try:
             while len(rows) < n_grasps:
-                if over := budget_spent(c, attempts, len(rows), required):
+                over = budget_spent(c, attempts, len(rows), required)
+                # grasps found but none refined yet: local refinement multiplies the
+                # acceptance (a box: 5 of 128 fresh poses, then 100 in 396), so the reach
+                # is judged once it has had one batch
+                if over == "out of reach" and found and not local_judged and c.local_fraction > 0:
+                    over = ""
+                if over:
                     stopped = over
                     break
                 generator = torch.Generator().manual_seed(int(seed) * 100003 + batch_index)
@@ -414,6 +424,7 @@ class GraspOptimizer(Synthesizer):
                     if len(rows) >= n_grasps:
                         break
                     attempts += 1
+                    local_judged += int(refined[k])
                     if float(result["pad_distance"][k]) > c.max_pad_distance:
                         reject("contacts off the surface")
                     elif float(result["field_depth"][k]) > c.max_field_depth:

@@ -57,9 +57,12 @@ RUN_PRESETS = {
     # grasps make one or two steps an epoch, and the model sits at the mean grasp for a few
     # hundred epochs before it learns: with 150 epochs of 32, or patience 40 / 100, it never
     # left it (test loss about 600 throughout, the learning rate cut while it waited); with
-    # batches of 16 and patience 50 / 150 the test losses fell to 30-90
+    # batches of 16 and patience 50 / 150 the test losses fell to 30-90. The training terms
+    # make an epoch about three times as long, and every experience ran the 500 epochs it
+    # had (17 minutes in all): 350, with the patiences scaled alike, keep the run under 15
+    # minutes, and an epoch at the mean grasp never counts toward the early stop
     "quick": RunPreset("quick", objects=3, unseen=2, grasps=40, min_grasps=20, points=256,
-                       train=TrainConfig(epochs=500, batch_size=16, plateau_patience=150, early_stop_patience=200),
+                       train=TrainConfig(epochs=350, batch_size=16, plateau_patience=100, early_stop_patience=140),
                        buffer=48, threshold=0.5,
                        optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs
