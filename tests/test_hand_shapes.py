@@ -268,3 +268,37 @@ def test_optimization_finds_grasps_of_a_6cm_cylinder(tmp_path, shape):
                                                        "give_up_after": 64})
     result = optimizer.synthesize(cylinder, 2, seed=0, progress=False)
     assert len(result) == 2, result.rejections
+
+
+def test_a_thin_plate_is_covered_by_few_spheres_inside_it():
+    # a 10 x 8 cm palm plate 2 mm thick: spheres of 1 mm radius spaced half a radius would
+    # be 160 x 200 of them; the cover keeps at most MAX_SPHERES_PER_SHAPE, inside the
+    # plate and spread over all of it
+    from nicag.energy.hand_spheres import MAX_SPHERES_PER_SHAPE, _cover
+    from nicag.urdf import Geometry
+
+    origin = np.eye(4)
+    origin[:3, 3] = (0.01, -0.02, 0.03)
+    spheres = _cover(Geometry("box", origin, (0.1, 0.08, 0.002)))
+    centres = np.array([c for c, _ in spheres]) - origin[:3, 3]
+    radius = {r for _, r in spheres}
+    assert 50 <= len(spheres) <= MAX_SPHERES_PER_SHAPE and radius == {0.001}
+    assert (np.abs(centres) + 0.001 <= np.array([0.05, 0.04, 0.001]) + 1e-12).all()  # inside the plate
+    assert np.allclose(centres.min(0)[:2], (-0.049, -0.039)) and np.allclose(centres.max(0)[:2], (0.049, 0.039))
+    # a small box keeps its dense cover: 2 x 2 x 4 cm, radius 1 cm, spaced 5 mm along its length
+    assert len(_cover(Geometry("box", np.eye(4), (0.02, 0.02, 0.04)))) == 5
+
+
+def test_a_hand_of_many_shapes_gets_fewer_spheres_per_shape(four, monkeypatch):
+    from nicag.data.hand_frames import hand_frames
+    from nicag.energy import hand_spheres as module
+
+    full = module.hand_spheres(four, hand_frames(four))
+    shapes = sum(len(four.urdf_info.geometry[link]) for link in four.spec.geometry_links)
+    limit = len(full.sphere_radius) // 2
+    monkeypatch.setattr(module, "MAX_SPHERES_PER_HAND", limit)
+    fewer = module.hand_spheres(four, hand_frames(four))
+    assert len(fewer.sphere_radius) <= max(4, limit // shapes) * shapes < len(full.sphere_radius)
+    # every shape keeps a sphere, and the pads do not change
+    assert set(fewer.sphere_link) == set(full.sphere_link)
+    assert np.array_equal(fewer.pad_point, full.pad_point)

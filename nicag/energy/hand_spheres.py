@@ -8,7 +8,9 @@ registered hand works:
 - spheres: every link's collision geometry covered by spheres (a sphere is itself, a
   cylinder a row of spheres of its radius, a box or mesh a grid of spheres of half its
   thinnest extent, inside its box; spaced half a radius, so the cover's surface lies
-  within a tenth of a radius of the true one), for the object-inside-hand and finger-finger terms;
+  within a tenth of a radius of the true one, or wider where that would take more than
+  `MAX_SPHERES_PER_SHAPE` spheres, or `MAX_SPHERES_PER_HAND` for the hand), for the
+  object-inside-hand and finger-finger terms;
 - the opposing finger: the one whose pads close against the mean of the others (the thumb).
 """
 
@@ -18,6 +20,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+# spheres covering one shape, and a whole hand, at most: the finger-finger term compares
+# every pair of a batch of poses (13,553 spheres on a public 16-joint hand of thin boxes
+# asked for 50 GB); a hand above the total gets fewer per shape
+MAX_SPHERES_PER_SHAPE = 64
+MAX_SPHERES_PER_HAND = 600
 
 
 @dataclass(frozen=True)
@@ -77,28 +85,34 @@ def hand_spheres(hand, frames, pad_links: int = 2) -> HandSpheres:
                  if (pad_finger_a == f).any() and (pad_finger_a != f).any() else math.inf
                  for f in range(len(fingers))]
 
+    shapes = [(link, geometry) for link in spec.geometry_links for geometry in hand.urdf_info.geometry[link]]
+    covers = [_cover(geometry) for _, geometry in shapes]
+    if sum(map(len, covers)) > MAX_SPHERES_PER_HAND:  # many thin shapes: fewer spheres each
+        cap = max(4, MAX_SPHERES_PER_HAND // len(shapes))
+        covers = [_cover(geometry, cap) for _, geometry in shapes]
     sphere_link, centre, radius, sphere_finger = [], [], [], []
-    for link in spec.geometry_links:
+    for (link, geometry), cover in zip(shapes, covers):
         finger = frames.link_finger.get(link)
-        for geometry in hand.urdf_info.geometry[link]:
-            for c, r in _cover(geometry):
-                sphere_link.append(link_index[link])
-                centre.append(c)
-                radius.append(r)
-                sphere_finger.append(fingers.index(finger) if finger in fingers else -1)
+        for c, r in cover:
+            sphere_link.append(link_index[link])
+            centre.append(c)
+            radius.append(r)
+            sphere_finger.append(fingers.index(finger) if finger in fingers else -1)
     return HandSpheres(np.array(pad_link), np.array(pad_point), pad_finger_a, np.array(pad_distal),
                        np.array(sphere_link), np.array(centre), np.array(radius), np.array(sphere_finger),
                        int(np.argmin(agreement)))
 
 
-def _cover(geometry) -> list[tuple[np.ndarray, float]]:
-    """(centre in the link frame, radius) of spheres inside one collision geometry."""
+def _cover(geometry, cap: int | None = None) -> list[tuple[np.ndarray, float]]:
+    """(centre in the link frame, radius) of spheres inside one collision geometry, at
+    most `cap` (default MAX_SPHERES_PER_SHAPE) of them."""
+    cap = cap or MAX_SPHERES_PER_SHAPE
     origin = np.asarray(geometry.origin, dtype=np.float64)
     if geometry.kind == "sphere":
         local = [(np.zeros(3), float(geometry.size[0]))]
     elif geometry.kind == "cylinder":  # along the geometry's z
         r, length = (float(v) for v in geometry.size)
-        n = max(1, int(math.ceil(max(length - 2 * r, 0.0) / (r / 2))) + 1)
+        n = min(cap, max(1, int(math.ceil(max(length - 2 * r, 0.0) / (r / 2))) + 1))
         half = max(length / 2 - r, 0.0)
         local = [(np.array([0.0, 0.0, z]), r) for z in np.linspace(-half, half, n)]
     else:  # box, or a mesh by its bounding box
@@ -111,8 +125,16 @@ def _cover(geometry) -> list[tuple[np.ndarray, float]]:
             bounds = np.linalg.inv(origin) @ np.c_[mesh.bounds, np.ones(2)].T
             low, high = bounds[:3].min(1), bounds[:3].max(1)
         r = float((high - low).min() / 2)
-        axes = [np.linspace(lo + r, hi - r, max(1, int(math.ceil((hi - lo - 2 * r) / (r / 2))) + 1))
-                for lo, hi in zip(low, high)]
+        spacing = r / 2
+
+        def counts(step):
+            return [max(1, int(math.ceil((hi - lo - 2 * r) / step)) + 1) for lo, hi in zip(low, high)]
+
+        # a thin plate (a palm 2 mm thick) would take thousands of its small spheres:
+        # spaced wider instead, the exact contact check judges the grasps in the end
+        while math.prod(counts(spacing)) > cap:
+            spacing *= 1.25
+        axes = [np.linspace(lo + r, hi - r, n) for (lo, hi), n in zip(zip(low, high), counts(spacing))]
         local = [(np.array(p), r) for p in np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)]
     return [(origin[:3, :3] @ c + origin[:3, 3], r) for c, r in local]
 
