@@ -59,8 +59,9 @@ RUN_PRESETS = {
     # left it (test loss about 600 throughout, the learning rate cut while it waited); with
     # batches of 16 and patience 50 / 150 the test losses fell to 30-90. The training terms
     # make an epoch about three times as long, and every experience ran the 500 epochs it
-    # had (17 minutes in all): 350, with the patiences scaled alike, keep the run under 15
-    # minutes, and an epoch at the mean grasp never counts toward the early stop
+    # had (17 minutes in all): 350, with the patiences scaled alike (18 minutes measured once
+    # a box and a can joined the stream, benchmarks/README.md); an epoch at the mean grasp
+    # never counts toward the early stop
     "quick": RunPreset("quick", objects=3, unseen=2, grasps=40, min_grasps=20, points=256,
                        train=TrainConfig(epochs=350, batch_size=16, plateau_patience=100, early_stop_patience=140),
                        buffer=48, threshold=0.5,
