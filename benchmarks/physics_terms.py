@@ -3,6 +3,8 @@ dataset, every model judged the same way, side by side in one run.
 
     python benchmarks/physics_terms.py --data DATA --out DIR [--configs off default no_contact ...]
                                        [-n 10] [--unseen 8] [--epochs E] [--seed 0]
+                                       [--rows own refined ...] [--splits seen unseen scans]
+                                       [--scans DIR]
 
 Each configuration trains the IID-Offline model (`nicag train`'s quick preset: the union
 of the dataset's train splits, validation on the union of its val splits) with the
@@ -18,8 +20,13 @@ the paper's reading beside it:
 - random wrist refined: random wrist poses around the object after the same refinement
   (the floor that shows what the model adds).
 
+With `--scans DIR` the mesh files in DIR are judged as a third split, "scans": grasps
+generated from each file in its own frame (as `nicag generate` writes them), moved into the
+centred frame to simulate. `--rows` and `--splits` judge only some rows and splits.
+
 The validation columns: the reconstruction loss of the best epoch (val_total, the L of the
 paper's tables), the mean-grasp baseline, and whether training left the mean grasp.
+Figures go to DIR/<config>/result_<splits>.json (one file per set of splits judged).
 """
 
 from __future__ import annotations

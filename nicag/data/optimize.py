@@ -221,9 +221,9 @@ class GraspOptimizer(Synthesizer):
         """(t, r6, free, contacts) of `batch` poses facing `obj` (see the module docstring)."""
         import torch
 
-        from nicag.rotations import axis_angle_to_matrix, matrix_to_rot6d
+        from nicag.rotations import matrix_to_rot6d
 
-        c, spec, frames = self.config, self.hand.spec, self.frames
+        c, spec = self.config, self.hand.spec
         dtype = torch.float64
 
         def uniform(*shape):

@@ -165,7 +165,6 @@ def physics_losses(model, kinematics, batch, weights: PhysicsWeights, sample: bo
 
 
 @torch.no_grad()
-@torch.no_grad()  # validation only: no graph to build
 def evaluate_physics(model, kinematics, samples, weights: PhysicsWeights, batch_size: int = 512,
                      seed: int = 0) -> dict[str, float]:
     """{term: weighted mean} over a sample set (validation): reconstructions from the mean
