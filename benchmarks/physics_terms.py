@@ -51,8 +51,8 @@ CONFIGS = {
     "no_contact": {"contact": 0.0},
     "no_self_penetration": {"self_penetration": 0.0},
     "no_prior": {"prior_draws": 0},
-    "pen_x3": {"hand_in_object": 300.0, "object_in_hand": 30.0},
-    "pen_div3": {"hand_in_object": 33.0, "object_in_hand": 3.3},
+    "pen_x3": {"hand_in_object": 90.0, "object_in_hand": 9.0},
+    "pen_div3": {"hand_in_object": 10.0, "object_in_hand": 1.0},
 }
 
 

@@ -1,15 +1,23 @@
 """The grasp loss: one definition used for training, test loss, learnability and memory scores.
 
-Per sample (all terms reported separately, in SI units, weights below):
+Per sample, in the paper's units (lengths in PAPER_LENGTH_UNIT, 10 cm; angles in radians):
 
     L = lambda_v * mean_k |V_k(g') - V_k(g)|^2          hand surface points (Eq. 5's V)
-      + lambda_theta * mean_j |theta'_j - theta_j|       joint angles, L1
-      + lambda_t * |t' - t|^2                            wrist translation
-      + lambda_r * |R' - R|_F^2                          wrist rotation matrix
+      + lambda_theta * sum_j |theta'_j - theta_j|        joint angles, L1 (Eq. 5)
       + lambda_kl * KL(q(z | P, g) || p(z))      p(z) = N(0, I), or p(z | P) when learned
+    [ + lambda_t * |t' - t|^2 + lambda_r * |R' - R|_F^2 ]   wrist: nicag's extra terms
 
-V are the posed surface points of `HandKinematics.surface_points`, in the object frame,
-so the first term couples wrist pose and joints the way the hand's shape does.
+The first three are the paper's L (DVGG's reconstruction form, `LossTerms.paper`): the L
+of Tables 2 and 3 and of every L_i, mAL and F nicag reports. The wrist terms (`wrist`)
+are trained on and reported beside it. V are the posed surface points of
+`HandKinematics.surface_points`, in the object frame, so the first term couples wrist pose
+and joints the way the hand's shape does.
+
+Why 10 cm: Table 1 tunes lambda_v over [1, 10, 30] against lambda_theta over [0.1, 0.5,
+1], so the vertex and joint terms must be of one order; for a grasp a few centimetres and
+a few tenths of a radian per joint off, that holds with lengths in decimetres (about an
+object's radius) and with no other power of ten (in metres the vertex term is 1e-4 of the
+joint term, in centimetres 100 times it).
 """
 
 from __future__ import annotations
@@ -22,21 +30,29 @@ from nicag.grasp import Grasp
 from nicag.rotations import quat_to_matrix
 
 
+# the paper's unit of length: the vertex and wrist terms are squared distances in it
+PAPER_LENGTH_UNIT = 0.1  # m
+PAPER_UNITS_PER_METRE = 10  # exact, for squared lengths: 30 per unit^2 is 3000 per m^2
+
+
 @dataclass(frozen=True)
 class LossWeights:
-    """Chosen so that a 1 cm error of the surface points or of the wrist, or a 0.1 rad
-    error of every joint, costs about 1, and the rotation term about as much per 0.2 rad.
-    The KL weight trades reconstruction against how well prior samples land on real
-    grasps: on the quick household stream, generated grasps of a wrist-predicting model
-    (100 epochs, strict rule) held 9%, 28%, 42% and 45% of the time with 0.01, 0.5, 1
-    and 2; with the grasp-centre model, 4 did no better than 2, and with the canonical
-    heading 3 did no better than 2 over three training seeds (benchmarks/README.md)."""
+    """Weights per SI quantity. vertices and joints are Table 1's lambda_v 30 (per squared
+    10 cm) and lambda_theta 0.5 (per radian, summed over joints), the weights of the same
+    terms in the paper's distillation (Eq. 5), taken as its main loss's. The wrist
+    translation costs what the vertices cost for the same shift. The rotation and KL
+    weights are 0.3 times those tuned before the paper's units (10 and 2), which keeps
+    their balance against the vertices: the KL weight trades reconstruction against how
+    well prior samples land on real grasps (on the quick household stream, generated grasps
+    of a wrist-predicting model held 9%, 28%, 42% and 45% of the time with the old 0.01,
+    0.5, 1 and 2; benchmarks/README.md). Against those old weights the joint term weighs
+    3.3 times more."""
 
-    vertices: float = 1e4  # per m^2: (1 cm)^2 -> 1
-    joints: float = 10.0  # per rad: 0.1 rad -> 1
-    translation: float = 1e4  # per m^2
-    rotation: float = 10.0  # per |dR|_F^2: 0.2 rad -> about 0.8
-    kl: float = 2.0
+    vertices: float = 3000.0  # 30 per (10 cm)^2, as m^2: a 1 cm error of every point -> 0.3
+    joints: float = 0.5  # per rad of L1 error over the joints: 0.1 rad on each of 20 -> 1
+    translation: float = 3000.0  # per m^2, as the vertices
+    rotation: float = 3.0  # per |dR|_F^2: 0.2 rad -> about 0.24
+    kl: float = 0.6
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -52,6 +68,16 @@ class LossTerms:
     translation: torch.Tensor
     rotation: torch.Tensor
     kl: torch.Tensor
+
+    @property
+    def paper(self) -> torch.Tensor:
+        """The paper's L: vertices, joints and KL (what L_i, mAL, F and Table 3 report)."""
+        return self.vertices + self.joints + self.kl
+
+    @property
+    def wrist(self) -> torch.Tensor:
+        """nicag's extra wrist terms, reported beside the paper's L."""
+        return self.translation + self.rotation
 
     def mean(self) -> dict[str, float]:
         return {f.name: float(getattr(self, f.name).detach().mean()) for f in fields(self)}
@@ -94,7 +120,7 @@ def grasp_loss(
     else:
         v_pred, v_true = surface_points
     vertices = weights.vertices * (v_pred - v_true).square().sum(-1).mean(-1)
-    joints = weights.joints * (predicted.theta - target.theta).abs().mean(-1)
+    joints = weights.joints * (predicted.theta - target.theta).abs().sum(-1)
     translation = weights.translation * (predicted.t - target.t).square().sum(-1)
     r_pred = quat_to_matrix(predicted.q) if predicted_rotation is None else predicted_rotation.to(dtype)
     rotation = weights.rotation * (r_pred - quat_to_matrix(target.q)).square().sum((-1, -2))

@@ -56,8 +56,9 @@ class NIKDParams:
     lambda_kl: float = 0.1  # Table 1
     lambda_theta: float = 0.5  # Table 1
     lambda_v: float = 30.0  # Table 1
-    # "nicag": Table 1's weights carried over to nicag's loss scale; "paper": literal (nicag.cl.distill)
-    loss_scale: str = "nicag"
+    # "paper": Table 1's weights as printed, in the paper's units, which nicag's loss is in;
+    # "si": the same numbers on metres squared (nicag.cl.distill)
+    loss_scale: str = "paper"
     augment: bool = True
     # "teacher_better": a retrieved strong sample is distilled only where the previous model's
     # grasp loss on it is below the current model's, replayed otherwise; "none": all distilled

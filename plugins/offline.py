@@ -127,8 +127,10 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     strategy.train_stream(stream)
     history = strategy.history
     kin = strategy.kinematics
-    per_object = {name: float(evaluate_loss(model, kin, test, config.weights).total.mean())
-                  for name, test in zip(stream.order, stream.test_sets(last)) if len(test)}
+    terms = {name: evaluate_loss(model, kin, test, config.weights)
+             for name, test in zip(stream.order, stream.test_sets(last)) if len(test)}
+    per_object = {name: float(t.paper.mean()) for name, t in terms.items()}  # the paper's L
+    wrist = {name: float(t.wrist.mean()) for name, t in terms.items()}
     summary = {
         "strategy": "iid_offline",
         "dataset": str(Path(data_dir).resolve()),
@@ -139,6 +141,7 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
         "val_samples": sum(len(s) for s in stream.evaluation_sets("val", last)),
         "test_loss": float(sum(per_object.values()) / max(len(per_object), 1)),
         "test_loss_per_experience": per_object,
+        "test_wrist_loss": float(sum(wrist.values()) / max(len(wrist), 1)),
         "train_config": {k: v for k, v in config.to_dict().items()},
     }
     best = best_record(history)

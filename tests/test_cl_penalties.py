@@ -9,10 +9,11 @@ import torch
 
 from cl_helpers import SMALL_TRAIN, tiny_experiences, tiny_model, tiny_stream
 from nicag.cl import make_strategy
-from nicag.cl.distill import DistillationWeights, distillation_loss, distillation_weights, frozen_copy
+import nicag
+from nicag.cl.distill import (DistillationWeights, distillation_loss, distillation_terms, distillation_weights,
+                              frozen_copy)
 from nicag.cl.regularizers import EWCState, SIState, empirical_fisher, ewc_fisher
 from nicag.errors import InputError
-from nicag.losses import LossWeights
 
 
 def _nudge(model, scale):
@@ -39,15 +40,37 @@ def test_distillation_is_zero_against_itself_and_positive_otherwise(dlr):
     assert all(p.grad is None for p in other.parameters())
 
 
-def test_distillation_weights_carry_table_1_over_and_literally():
-    w = distillation_weights(0.1, 30, 0.5, "nicag", LossWeights(), dof=20)
-    # LossWeights: kl 2, vertices 1e4, joints 10; times 0.1 / 1, 30 / 30, 0.5 / 0.5
-    assert (w.kl, w.vertices, w.joints) == pytest.approx((0.2, 1e4, 10.0))
-    doubled = distillation_weights(0.2, 60, 1.0)
-    assert doubled.kl == pytest.approx(2 * w.kl) and doubled.vertices == 2 * w.vertices and doubled.joints == 2 * w.joints
-    assert distillation_weights(0.1, 30, 0.5, "paper", dof=20) == DistillationWeights(0.1, 30, 10.0)
-    with pytest.raises(InputError, match="unknown loss scale"):
-        distillation_weights(0.1, 30, 0.5, "papr")
+def test_distillation_weights_are_table_1_as_printed_in_the_papers_units():
+    # lambda_v 30 per (10 cm)^2 is 3000 per m^2; lambda_kl and lambda_theta per nat and radian
+    assert distillation_weights(0.1, 30, 0.5) == DistillationWeights(0.1, 3000.0, 0.5)
+    # the literal SI reading: 30 per m^2
+    assert distillation_weights(0.1, 30, 0.5, "si") == DistillationWeights(0.1, 30.0, 0.5)
+    with pytest.raises(InputError, match="unknown loss scale 'nicag'"):
+        distillation_weights(0.1, 30, 0.5, "nicag")
+
+
+def test_distillation_terms_worked_by_hand(dlr):
+    """Two models' outputs that differ by a 1 cm wrist shift and 0.1 rad on every joint:
+    kd_vertices is not checked here (it depends on the fingers' pose), kd_joints is
+    0.5 x 20 x 0.1 = 1.0, and kd_kl of N(1, 1) against N(0, 1) in 4 dimensions is 0.1 x 2."""
+    from types import SimpleNamespace
+
+    from model_helpers import random_grasps
+
+    kin = dlr.kinematics(dtype=torch.float64)
+    grasp = random_grasps(dlr, 3, dtype=torch.float64)
+    moved = nicag.Grasp(grasp.t + torch.tensor([0.01, 0.0, 0.0], dtype=torch.float64), grasp.q, grasp.theta)
+    zeros, ones = torch.zeros(3, 4, dtype=torch.float64), torch.ones(3, 4, dtype=torch.float64)
+    old = SimpleNamespace(grasp=grasp, mu=zeros, logvar=zeros)
+    shifted = distillation_terms(SimpleNamespace(grasp=moved, mu=zeros, logvar=zeros), old, kin,
+                                 distillation_weights(0.1, 30, 0.5))
+    assert float(shifted["kd_vertices"]) == pytest.approx(0.3, rel=1e-9)  # 3000 x (0.01 m)^2
+    assert float(shifted["kd_joints"]) == 0.0 and float(shifted["kd_kl"]) == 0.0
+    bent = nicag.Grasp(grasp.t, grasp.q, grasp.theta + 0.1)
+    terms = distillation_terms(SimpleNamespace(grasp=bent, mu=ones, logvar=zeros), old, kin,
+                               distillation_weights(0.1, 30, 0.5))
+    assert float(terms["kd_joints"]) == pytest.approx(1.0, rel=1e-9)
+    assert float(terms["kd_kl"]) == pytest.approx(0.2, rel=1e-9)
 
 
 def test_ewc_penalty_is_zero_at_the_anchor_and_grows_away(dlr):

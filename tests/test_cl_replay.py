@@ -175,11 +175,11 @@ def test_the_gate_sends_ties_to_replay():
 
 
 def test_distillation_terms_equal_numbers_worked_out_by_hand(dlr):
-    """Two rows, a 2-d code, three surface points, three joints, with Table 1's weights on
-    nicag's scale (LossWeights: kl 2, vertices 1e4, joints 10 -> 0.2, 1e4, 10):
-    KL(N(1, 1) || N(0, 1)) = 0.5 and KL(N(0, 1) || N(0, e^2)) = (2 + e^-2 - 1) / 2;
-    the squared point displacements 1e-4 (every point of row 0) and 4e-4 (one point of
-    row 1 of three); the joint errors (0.1 + 0.2 + 0.3) / 3 and 0.6 / 3."""
+    """Two rows, a 2-d code, three surface points, three joints, with Table 1's weights as
+    printed in the paper's units (kl 0.1, vertices 30 per (10 cm)^2 = 3000 per m^2, joints
+    0.5 per radian summed): KL(N(1, 1) || N(0, 1)) = 0.5 and KL(N(0, 1) || N(0, e^2)) =
+    (2 + e^-2 - 1) / 2; the squared point displacements 1e-4 (every point of row 0) and
+    4e-4 (one point of row 1 of three); the joint errors 0.1 + 0.2 + 0.3 and 0.6."""
     from nicag.cl.distill import distillation_terms
     from nicag.grasp import Grasp
     from nicag.model.cvae import ModelOutput
@@ -197,17 +197,17 @@ def test_distillation_terms_equal_numbers_worked_out_by_hand(dlr):
     v_old[1, 0, 1] = 0.02
     strategy = make_strategy("ni-wl-rm-kd", tiny_model(dlr), SMALL_TRAIN, memory_size=4)
     weights = strategy.kd_weights()
-    assert (weights.kl, weights.vertices, weights.joints) == pytest.approx((0.2, 1e4, 10.0))
+    assert (weights.kl, weights.vertices, weights.joints) == (0.1, 3000.0, 0.5)
     terms = distillation_terms(new, old, None, weights, surface_points=(v_new, v_old))
     kl = np.mean([0.5, (2 + np.exp(-2) - 1) / 2])
     vertices = np.mean([1e-4, 4e-4 / 3])
-    joints = np.mean([0.6 / 3, 0.6 / 3])
-    assert float(terms["kd_kl"]) == pytest.approx(0.2 * kl, rel=1e-6)
-    assert float(terms["kd_vertices"]) == pytest.approx(1e4 * vertices, rel=1e-5)
-    assert float(terms["kd_joints"]) == pytest.approx(10 * joints, rel=1e-6)
+    joints = np.mean([0.6, 0.6])
+    assert float(terms["kd_kl"]) == pytest.approx(0.1 * kl, rel=1e-6)
+    assert float(terms["kd_vertices"]) == pytest.approx(3000 * vertices, rel=1e-5)
+    assert float(terms["kd_joints"]) == pytest.approx(0.5 * joints, rel=1e-6)
     literal = make_strategy("ni-wl-rm-kd", tiny_model(dlr), SMALL_TRAIN, memory_size=4,
-                            params={"loss_scale": "paper"}).kd_weights()
-    assert (literal.kl, literal.vertices, literal.joints) == pytest.approx((0.1, 30.0, 0.5 * 20))
+                            params={"loss_scale": "si"}).kd_weights()
+    assert (literal.kl, literal.vertices, literal.joints) == (0.1, 30.0, 0.5)
 
 
 def test_bad_gate_and_copies_and_random_half_are_named(dlr):

@@ -133,6 +133,24 @@ def test_table3_rows(results):
     assert er48["train_rotated_mean"] == pytest.approx(np.mean([1.5, 1.52]))
 
 
+def test_table3_puts_the_wrist_terms_beside_the_papers_l(results, tmp_path):
+    with_wrist = []
+    for r in results:
+        r = json.loads(json.dumps(r))
+        r["table3"].update({f"{k}_wrist": 0.25 + 0.5 * r["cell"]["seed"] for k in report.TABLE3_FIELDS})
+        with_wrist.append(r)
+    er48 = report.table3(with_wrist)[2]
+    assert er48["test_plain_wrist_mean"] == pytest.approx(0.5)  # seeds 0 and 1: (0.25 + 0.75) / 2
+    assert er48["test_plain_mean"] == pytest.approx(1.105)  # L itself untouched
+    report.write_tables(with_wrist, tmp_path)
+    header = next(l for l in (tmp_path / "table3.md").read_text().splitlines() if l.startswith("| method"))
+    assert "| test | test wrist |" in header and "| train rotated | train rotated wrist |" in header
+    assert "paper's" in (tmp_path / "table3.md").read_text()
+    # cells written before the units have no wrist terms: no such columns
+    report.write_tables(results, tmp_path)
+    assert "wrist" not in (tmp_path / "table3.md").read_text()
+
+
 def test_markdown_intervals_buffers_and_header(results, tmp_path):
     paths = report.write_tables(results, tmp_path)
     assert sorted(p.name for p in paths) == ["table2.csv", "table2.md", "table3.csv", "table3.md", "wall_time.csv"]

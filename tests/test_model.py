@@ -41,6 +41,28 @@ def test_loss_is_zero_for_a_perfect_reconstruction_and_grows_with_each_error(dlr
     assert torch.allclose(learnability(exact.total), torch.ones(8, dtype=torch.float64))
 
 
+def test_loss_is_in_the_papers_units_worked_by_hand(dlr):
+    """L in 10 cm and radians (nicag.losses): numbers worked out on paper, not the formula."""
+    kin = dlr.kinematics(dtype=torch.float64)
+    target = random_grasps(dlr, 4, dtype=torch.float64)
+    # a 1 cm wrist shift moves every surface point 1 cm: 30 x (0.1 unit)^2 = 0.3, and the
+    # wrist translation term as much; nothing else
+    shifted = nicag.Grasp(target.t + torch.tensor([0.01, 0.0, 0.0], dtype=torch.float64), target.q, target.theta)
+    terms = grasp_loss(kin, shifted, target)
+    assert torch.allclose(terms.vertices, torch.full((4,), 0.3, dtype=torch.float64), rtol=1e-9)
+    assert torch.allclose(terms.translation, torch.full((4,), 0.3, dtype=torch.float64), rtol=1e-9)
+    assert float(terms.joints.abs().max()) == 0.0 and float(terms.rotation.abs().max()) < 1e-12
+    assert torch.allclose(terms.paper, terms.vertices) and torch.allclose(terms.wrist, terms.translation)
+    # every one of the 20 joints 0.1 rad off: lambda_theta 0.5 x (20 x 0.1) = 1.0, Eq. 5's L1 norm
+    bent = nicag.Grasp(target.t, target.q, target.theta + 0.1)
+    assert torch.allclose(grasp_loss(kin, bent, target).joints, torch.ones(4, dtype=torch.float64), rtol=1e-9)
+    # posterior N(1, 1) in 4 dimensions against N(0, I): KL 0.5 x 4 = 2 nats, weighted 0.6
+    mu, logvar = torch.ones(4, 4, dtype=torch.float64), torch.zeros(4, 4, dtype=torch.float64)
+    with_kl = grasp_loss(kin, target, target, mu, logvar)
+    assert torch.allclose(with_kl.kl, torch.full((4,), 1.2, dtype=torch.float64))
+    assert torch.allclose(with_kl.paper, with_kl.total) and float(with_kl.wrist.abs().max()) < 1e-12
+
+
 @pytest.mark.parametrize("prior", ["standard", "learned"])
 def test_gradients_reach_every_parameter(dlr, prior):
     torch.manual_seed(0)

@@ -56,10 +56,11 @@ def rotated(samples, name: str, seed: int):
     return random_rotate(samples, generator)[0]
 
 
-def mean_loss(model, kinematics, samples, weights) -> float:
+def mean_loss(model, kinematics, samples, weights, part: str = "paper") -> float:
+    """The mean of the paper's L over `samples` (or of another `part`, nicag.cl.memory)."""
     from nicag.cl.memory import per_sample_loss
 
-    return float(per_sample_loss(model, kinematics, samples, weights).mean()) if len(samples) else math.nan
+    return float(per_sample_loss(model, kinematics, samples, weights, part=part).mean()) if len(samples) else math.nan
 
 
 def _matrix(rows: list[list[float]], n: int) -> list[list[float | None]]:
@@ -171,8 +172,9 @@ def run_cell(dataset, cell: Cell, folder: str | Path, config, model_preset="quic
 
 
 def final_losses(model, kinematics, stream, weights, seed: int) -> dict:
-    """Table 3: the final model's mean loss on the union of the test sets and of the
-    training sets, without and with the random rotation."""
+    """Table 3: the final model's mean loss (the paper's L) on the union of the test sets
+    and of the training sets, without and with the random rotation; beside each, nicag's
+    extra wrist terms (`<key>_wrist`)."""
     from nicag.data.samples import SampleSet
 
     out = {}
@@ -183,4 +185,6 @@ def final_losses(model, kinematics, stream, weights, seed: int) -> dict:
         turned = SampleSet.concat([rotated(s, name, seed) for s, name in zip(sets, stream.order)])
         out[f"{split}_plain"] = mean_loss(model, kinematics, plain, weights)
         out[f"{split}_rotated"] = mean_loss(model, kinematics, turned, weights)
+        out[f"{split}_plain_wrist"] = mean_loss(model, kinematics, plain, weights, "wrist")
+        out[f"{split}_rotated_wrist"] = mean_loss(model, kinematics, turned, weights, "wrist")
     return out

@@ -8,15 +8,12 @@ M_{i-1} is a frozen copy of the model taken when experience i-1 ended; both mode
 the mean of their own posterior (no sampling noise in the comparison). V are the hand's
 surface points (nicag.losses), so the term compares grasps as the main loss does.
 
-Table 1's lambda_kl 0.1, lambda_v 30 and lambda_theta 0.5 belong to the paper's loss
-scale, which it does not print. `distillation_weights` carries them over to nicag's
-scale: each term is charged what nicag's own loss charges for the same quantity
-(LossWeights), times Table 1's value over the paper's weight of that quantity in its main
-loss, taken as lambda_v 30 and lambda_theta 0.5 (nicag's joint weight, 10 per radian of
-mean error, is exactly 0.5 per radian of L1 error over the 20 joints of the paper's hand)
-and 1 for the KL term. At the defaults the vertex and joint terms therefore cost what
-nicag's reconstruction terms cost, and the KL term 0.1 of nicag's. scale="paper" applies
-the values literally to SI quantities instead (metres squared, radians summed over joints).
+Table 1's lambda_kl 0.1, lambda_v 30 and lambda_theta 0.5 apply as printed
+(scale="paper", the default): nicag's loss is in the paper's units (nicag.losses: squared
+lengths in 10 cm, joint errors summed over joints), so the distillation terms cost what
+the main loss charges for the same quantities. scale="si" applies the same numbers to
+SI quantities instead (metres squared), the only other literal reading; there the vertex
+term is about 1e-4 of the joint term.
 """
 
 from __future__ import annotations
@@ -27,37 +24,31 @@ from dataclasses import dataclass
 import torch
 
 from nicag.errors import InputError
-from nicag.losses import LossWeights, kl_between
+from nicag.losses import PAPER_UNITS_PER_METRE, kl_between
 
-SCALES = ("nicag", "paper")
+SCALES = ("paper", "si")
 KD_TERMS = ("kd_kl", "kd_vertices", "kd_joints")
-# the paper's weights of the same quantities in its main loss, as read above
-PAPER_MAIN_WEIGHTS = {"kl": 1.0, "vertices": 30.0, "joints": 0.5}
 
 
 @dataclass(frozen=True)
 class DistillationWeights:
     """Per-quantity weights: kl per nat, vertices per m^2 of mean squared distance, joints
-    per radian of mean absolute error over the joints."""
+    per radian of absolute error summed over the joints (Eq. 5's L1 norm)."""
 
     kl: float
     vertices: float
     joints: float
 
 
-def distillation_weights(lambda_kl: float, lambda_v: float, lambda_theta: float, scale: str = "nicag",
-                         loss_weights: LossWeights = LossWeights(), dof: int = 20) -> DistillationWeights:
-    """Table 1's lambdas on nicag's scale (default) or literally (scale="paper")."""
+def distillation_weights(lambda_kl: float, lambda_v: float, lambda_theta: float,
+                         scale: str = "paper") -> DistillationWeights:
+    """Table 1's lambdas in the paper's units (default) or on SI quantities (scale="si")."""
     if scale not in SCALES:
         raise InputError(f"unknown loss scale {scale!r}; scales: {', '.join(SCALES)}")
     if min(lambda_kl, lambda_v, lambda_theta) < 0:
         raise InputError("distillation weights must not be negative")
-    if scale == "paper":  # the L1 norm sums over joints; nicag's terms average over them
-        return DistillationWeights(lambda_kl, lambda_v, lambda_theta * dof)
-    main = PAPER_MAIN_WEIGHTS
-    return DistillationWeights(loss_weights.kl * lambda_kl / main["kl"],
-                               loss_weights.vertices * lambda_v / main["vertices"],
-                               loss_weights.joints * lambda_theta / main["joints"])
+    per_metre = PAPER_UNITS_PER_METRE if scale == "paper" else 1
+    return DistillationWeights(lambda_kl, lambda_v * per_metre ** 2, lambda_theta)
 
 
 def frozen_copy(model):
@@ -92,5 +83,5 @@ def distillation_terms(out, old, kinematics, weights: DistillationWeights,
     else:
         v_new, v_old = surface_points
     vertices = (v_new - v_old).square().sum(-1).mean(-1).mean()
-    joints = (out.grasp.theta - old.grasp.theta).abs().mean(-1).mean()
+    joints = (out.grasp.theta - old.grasp.theta).abs().sum(-1).mean()
     return {"kd_kl": weights.kl * kl, "kd_vertices": weights.vertices * vertices, "kd_joints": weights.joints * joints}

@@ -231,18 +231,26 @@ def rainbow_select(uncertainty: torch.Tensor, groups: torch.Tensor, k: int, gene
     return chosen
 
 
+LOSS_PARTS = ("total", "paper", "wrist")
+
+
 # ---- scores ---------------------------------------------------------------------------------------
 def _by_object(samples: SampleSet) -> torch.Tensor:
     return torch.argsort(samples.object_index, stable=True)
 
 
 @torch.no_grad()
-def per_sample_loss(model, kinematics, samples: SampleSet, weights, batch_size: int = 1024) -> torch.Tensor:
-    """(M,) grasp loss of each sample (z = the posterior mean), in the samples' order."""
+def per_sample_loss(model, kinematics, samples: SampleSet, weights, batch_size: int = 1024,
+                    part: str = "total") -> torch.Tensor:
+    """(M,) grasp loss of each sample (z = the posterior mean), in the samples' order.
+    part: "total" (what training minimises and rankings use), "paper" (the paper's L, what
+    tables report) or "wrist" (nicag's extra terms); see nicag.losses.LossTerms."""
     from nicag.train import evaluate_loss
 
+    if part not in LOSS_PARTS:
+        raise InputError(f"unknown loss part {part!r}; parts: {', '.join(LOSS_PARTS)}")
     order = _by_object(samples)
-    loss = evaluate_loss(model, kinematics, samples.subset(order), weights, batch_size).total
+    loss = getattr(evaluate_loss(model, kinematics, samples.subset(order), weights, batch_size), part)
     out = torch.empty_like(loss)
     out[order] = loss
     return out

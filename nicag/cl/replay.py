@@ -228,8 +228,7 @@ class ReplayStrategy(Strategy):
 
     def kd_weights(self):
         p = self.params
-        return distillation_weights(p.lambda_kl, p.lambda_v, p.lambda_theta, p.loss_scale, self.config.weights,
-                                    self.model.hand.spec.dof)
+        return distillation_weights(p.lambda_kl, p.lambda_v, p.lambda_theta, p.loss_scale)
 
     # ---- helpers for update_memory ---------------------------------------------------------------
     def current_pool(self):

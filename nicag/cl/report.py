@@ -134,13 +134,17 @@ def table2(results: Iterable[dict]) -> list[dict]:
 
 
 def table3(results: Iterable[dict]) -> list[dict]:
-    """Per (method, buffer): the final model's loss on all test / training data, without
-    and with rotation (keys test_plain_mean, test_plain_half, ...)."""
+    """Per (method, buffer): the final model's loss (the paper's L) on all test / training
+    data, without and with rotation (keys test_plain_mean, test_plain_half, ...), and
+    nicag's extra wrist terms beside each (test_plain_wrist_mean, ...) where recorded."""
     rows = []
     for (method, buffer), runs in group_cells(results).items():
         row = _base_row(method, buffer, runs)
         for name in TABLE3_FIELDS:
             _put(row, name, [r["table3"][name] for r in runs])
+        if all(f"{TABLE3_FIELDS[0]}_wrist" in r["table3"] for r in runs):  # cells older than the units have none
+            for name in TABLE3_FIELDS:
+                _put(row, f"{name}_wrist", [r["table3"][f"{name}_wrist"] for r in runs])
         rows.append(row)
     return rows
 
@@ -248,11 +252,19 @@ def _table2_markdown(results, rows) -> str:
 
 
 def _table3_markdown(results, rows) -> str:
-    columns = [METHOD_COLUMN, BUFFER_COLUMN, RUNS_COLUMN,
-               _interval_column("test", "test_plain"), _interval_column("test rotated", "test_rotated"),
-               _interval_column("train", "train_plain"), _interval_column("train rotated", "train_rotated")]
+    columns = [METHOD_COLUMN, BUFFER_COLUMN, RUNS_COLUMN]
+    labels = {"test_plain": "test", "test_rotated": "test rotated", "train_plain": "train",
+              "train_rotated": "train rotated"}
+    wrist = bool(rows) and all(f"{TABLE3_FIELDS[0]}_wrist_mean" in row for row in rows)
+    for name in TABLE3_FIELDS:
+        columns.append(_interval_column(labels[name], name))
+        if wrist:
+            columns.append(_interval_column(f"{labels[name]} wrist", f"{name}_wrist"))
+    note = (" L is the paper's (hand vertices, joints and KL, in its units: nicag.losses); "
+            "\"wrist\" is nicag's extra wrist translation and rotation terms, trained on but not in L."
+            if wrist else "")
     return ("# Table 3: the final model's loss on all test and all training data\n\n"
-            "Without and with a random rotation; lower is better.\n\n"
+            f"Without and with a random rotation; lower is better.{note}\n\n"
             + _runs_line(results, rows) + "\n" + markdown(rows, columns))
 
 

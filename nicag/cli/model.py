@@ -46,7 +46,9 @@ def run_train(args) -> int:
                             restart=args.restart, log=lambda message: print(message, file=sys.stderr))
     finished = finished and not args.restart
     print(f"IID-Offline on {summary['train_samples']} training samples, {summary['epochs_run']} epochs: "
-          f"mean test loss {summary['test_loss']:.4f} over {len(summary['test_loss_per_experience'])} experiences")
+          f"mean test loss {summary['test_loss']:.4f} (the paper's L; wrist terms "
+          f"{summary.get('test_wrist_loss', float('nan')):.4f} beside it) over "
+          f"{len(summary['test_loss_per_experience'])} experiences")
     if not finished:
         print(f"wrote {args.out}/model.pt, log.jsonl, loss.png, summary.json")
     if summary.get("warning"):

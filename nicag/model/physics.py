@@ -40,16 +40,16 @@ class PhysicsWeights:
     prior_draws: grasps decoded from prior codes per training grasp (0: the terms score
     reconstructions only). cloud_points: object points that the object-in-hand term
     checks (an even subset of each cloud). The defaults are set from the terms' sizes (a
-    1 cm overlap of one sphere costs about what a 1 cm reconstruction error does); the
-    model trained with them beside one trained without is in benchmarks/README.md
-    ("Training terms"); see docs/model.md.
+    1 cm overlap of one sphere costs about what a 1 cm reconstruction error of the vertices
+    does, 0.3 in the paper's units of nicag.losses); the model trained with them beside
+    one trained without is in benchmarks/README.md ("Training terms"); see docs/model.md.
     """
 
-    hand_in_object: float = 100.0
-    object_in_hand: float = 10.0
-    contact: float = 20.0
-    self_penetration: float = 100.0
-    joint_limits: float = 10.0
+    hand_in_object: float = 30.0
+    object_in_hand: float = 3.0
+    contact: float = 6.0
+    self_penetration: float = 30.0
+    joint_limits: float = 3.0
     prior_draws: int = 1
     cloud_points: int = 256
 
