@@ -29,7 +29,7 @@ def _setting(text: str) -> tuple[str, str, object]:
     key, sep, raw = text.partition("=")
     method, dot, param = key.partition(".")
     if not sep or not dot or not method or not param:
-        raise argparse.ArgumentTypeError(f"must look like METHOD.PARAM=VALUE (ni-wl-rm-kd.loss_scale=paper), got {text!r}")
+        raise argparse.ArgumentTypeError(f"must look like METHOD.PARAM=VALUE (ni-wl-rm-kd.loss_scale=si), got {text!r}")
     try:
         value = json.loads(raw)
     except json.JSONDecodeError:
@@ -59,7 +59,7 @@ def add_parser(sub) -> None:
     p.add_argument("--epochs", type=count, metavar="N", help="epochs per experience at most (default: the preset's)")
     p.add_argument("--batch-size", type=count, metavar="B", help="minibatch size of every method (default: the preset's)")
     p.add_argument("--set", dest="settings", type=_setting, action="append", default=[], metavar="METHOD.PARAM=VALUE",
-                   help="override a strategy parameter, e.g. ni-wl-rm-kd.loss_scale=paper (repeatable; default: none, "
+                   help="override a strategy parameter, e.g. ni-wl-rm-kd.loss_scale=si (repeatable; default: none, "
                         "every strategy at its Table 1 defaults)")
     p.add_argument("--simulate", action="store_true",
                    help="also judge each final model's grasps in simulation (seen and unseen objects)")
