@@ -50,20 +50,18 @@ class RunPreset:
 
 RUN_PRESETS = {
     # the built-in default: minutes on a 2-core CPU (docs/run.md has the measured times).
-    # Three household objects of 40 grasps (four took 17.5 minutes), two adversarial objects never trained on, 20
+    # Three household objects of 100 grasps, two adversarial objects never trained on, 20
     # grasps judged per object after every experience, and each object sent back once
     # when fewer than half of its refined grasps pass the headline test. Batches of 64 poses:
-    # an object the hand cannot grasp costs one batch before it is skipped. 24 training
-    # grasps make one or two steps an epoch, and the model sits at the mean grasp for a few
-    # hundred epochs before it learns: with 150 epochs of 32, or patience 40 / 100, it never
-    # left it (test loss about 600 throughout, the learning rate cut while it waited); with
-    # batches of 16 and patience 50 / 150 the test losses fell to 30-90. The training terms
-    # make an epoch about three times as long, and every experience ran the 500 epochs it
-    # had (17 minutes in all): 350, with the patiences scaled alike (18 minutes measured once
-    # a box and a can joined the stream, benchmarks/README.md); an epoch at the mean grasp
-    # never counts toward the early stop
-    "quick": RunPreset("quick", objects=3, unseen=2, grasps=40, min_grasps=20, points=256,
-                       train=TrainConfig(epochs=350, batch_size=16, plateau_patience=100, early_stop_patience=140),
+    # an object the hand cannot grasp costs one batch before it is skipped. With 40 grasps
+    # (24 to train on, one or two minibatches) the model sat at the mean grasp for a few
+    # hundred epochs and needed 350 to 500 of them; its own grasps then held 2-18% on seen
+    # and 0% on unseen objects. 100 grasps (60 to train on) learn in 200 epochs, with the
+    # patiences scaled alike, in about the same time: own 13% / 25%, refined 52% / 82% in one
+    # run (benchmarks/README.md, "The main job"); an epoch at the mean grasp never counts
+    # toward the early stop
+    "quick": RunPreset("quick", objects=3, unseen=2, grasps=100, min_grasps=50, points=256,
+                       train=TrainConfig(epochs=200, batch_size=16, plateau_patience=57, early_stop_patience=80),
                        buffer=48, threshold=0.5,
                        optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs

@@ -291,7 +291,8 @@ def _sections(result: dict, state: dict, figures: dict, grasps: list) -> list[tu
           ("picture", "Penetration depth of each object's generated grasps", figures["penetration.png"])]),
         ("Learning without forgetting",
          [("text", f"Mean average loss (Eq. 8) {_fmt(m.get('mean_average_loss'))}, average forgetting (Eq. 9) "
-                   f"{_fmt(m.get('average_forgetting'))}."),
+                   f"{_fmt(m.get('average_forgetting'))}. The loss is the paper's L in its units (hand "
+                   f"vertices, joints and KL; nicag.losses), without nicag's extra wrist terms."),
           ("table", "R"),
           ("picture", "Loss matrix", figures["loss_matrix.png"]),
           ("picture", "Average loss L_i over the experiences seen", figures["average_loss.png"]),
