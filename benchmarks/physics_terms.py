@@ -24,8 +24,8 @@ With `--scans DIR` the mesh files in DIR are judged as a third split, "scans": g
 generated from each file in its own frame (as `nicag generate` writes them), moved into the
 centred frame to simulate. `--rows` and `--splits` judge only some rows and splits.
 
-The validation columns: the reconstruction loss of the best epoch (val_total, the L of the
-paper's tables), the mean-grasp baseline, and whether training left the mean grasp.
+The validation columns: the reconstruction loss of the best epoch (val_total: the paper's L
+plus nicag's wrist terms, nicag.losses), the mean-grasp baseline, and whether training left the mean grasp.
 Figures go to DIR/<config>/result_<splits>.json (one file per set of splits judged).
 """
 
