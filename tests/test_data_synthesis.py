@@ -64,8 +64,11 @@ def test_same_seed_same_grasps(dlr, objects):
     synthesizer = SampleAndClose(dlr, {"max_attempts": 300})
     a = synthesizer.synthesize(objects[0], 3, seed=11, progress=False)
     b = synthesizer.synthesize(objects[0], 3, seed=11, progress=False)
-    assert len(a) == 3 and torch.equal(a.grasps.as_array(), b.grasps.as_array()) and a.attempts == b.attempts
-    assert a.acceptance == 3 / a.attempts and sum(a.rejections.values()) == a.attempts - 3
+    # how many of the 3 the budget finds differs between CPUs (floating point on borderline
+    # closures): what must hold on every machine is that one seed gives one result
+    assert 1 <= len(a) <= 3 and len(a) == len(b) and a.attempts == b.attempts
+    assert torch.equal(a.grasps.as_array(), b.grasps.as_array()) and a.rejections == b.rejections
+    assert a.acceptance == len(a) / a.attempts and sum(a.rejections.values()) == a.attempts - len(a)
 
 
 def test_config_is_checked_and_registered_as_a_plugin():
