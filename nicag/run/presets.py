@@ -57,8 +57,9 @@ RUN_PRESETS = {
     # (24 to train on, one or two minibatches) the model sat at the mean grasp for a few
     # hundred epochs and needed 350 to 500 of them; its own grasps then held 2-18% on seen
     # and 0% on unseen objects. 100 grasps (60 to train on) learn in 200 epochs, with the
-    # patiences scaled alike, in about the same time: own 13% / 25%, refined 52% / 82% in one
-    # run (benchmarks/README.md, "The main job"); an epoch at the mean grasp never counts
+    # patiences scaled alike, in about the same time: own 13% / 25%, refined 52% / 82% with
+    # seed 0, 13% / 22% and 38% / 52% with seed 1 (benchmarks/README.md, "The main job"); an
+    # epoch at the mean grasp never counts
     # toward the early stop
     "quick": RunPreset("quick", objects=3, unseen=2, grasps=100, min_grasps=50, points=256,
                        train=TrainConfig(epochs=200, batch_size=16, plateau_patience=57, early_stop_patience=80),
