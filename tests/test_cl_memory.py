@@ -94,6 +94,12 @@ def test_scores_are_batched_in_the_samples_order_and_uncertainty_is_a_spread(dlr
     one_by_one = torch.cat([per_sample_loss(model, kin, shuffled.subset(torch.tensor([k])), SMALL_TRAIN.weights)
                             for k in range(len(shuffled))])
     assert torch.allclose(loss, one_by_one, rtol=1e-4, atol=1e-3)
+    # the reported L and the wrist terms, in the same sample order, make up the total
+    paper = per_sample_loss(model, kin, shuffled, SMALL_TRAIN.weights, part="paper")
+    wrist = per_sample_loss(model, kin, shuffled, SMALL_TRAIN.weights, part="wrist")
+    assert bool((wrist > 0).all()) and torch.allclose(paper + wrist, loss, rtol=1e-5)
+    with pytest.raises(InputError, match="unknown loss part 'papr'"):
+        per_sample_loss(model, kin, shuffled, SMALL_TRAIN.weights, part="papr")
     spread = uncertainty_scores(model, kin, shuffled, SMALL_TRAIN.weights, torch.Generator().manual_seed(0), 4)
     assert spread.shape == (len(shuffled),) and bool((spread > 0).all())
 
