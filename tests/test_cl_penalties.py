@@ -50,9 +50,10 @@ def test_distillation_weights_are_table_1_as_printed_in_the_papers_units():
 
 
 def test_distillation_terms_worked_by_hand(dlr):
-    """Two models' outputs that differ by a 1 cm wrist shift and 0.1 rad on every joint:
-    kd_vertices is not checked here (it depends on the fingers' pose), kd_joints is
-    0.5 x 20 x 0.1 = 1.0, and kd_kl of N(1, 1) against N(0, 1) in 4 dimensions is 0.1 x 2."""
+    """Outputs that differ by a 1 cm wrist shift: kd_vertices 3000 x (0.01 m)^2 = 0.3 and
+    nothing else; by 0.1 rad on every joint (kd_vertices then depends on the fingers'
+    pose, not checked): kd_joints 0.5 x 20 x 0.1 = 1.0; and N(1, 1) against N(0, 1) in 4
+    dimensions: kd_kl 0.1 x 2 = 0.2."""
     from types import SimpleNamespace
 
     from model_helpers import random_grasps

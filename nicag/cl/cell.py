@@ -56,11 +56,20 @@ def rotated(samples, name: str, seed: int):
     return random_rotate(samples, generator)[0]
 
 
-def mean_loss(model, kinematics, samples, weights, part: str = "paper") -> float:
-    """The mean of the paper's L over `samples` (or of another `part`, nicag.cl.memory)."""
-    from nicag.cl.memory import per_sample_loss
+def mean_loss(model, kinematics, samples, weights) -> float:
+    """The mean of the paper's L over `samples`."""
+    return mean_losses(model, kinematics, samples, weights)["paper"]
 
-    return float(per_sample_loss(model, kinematics, samples, weights, part=part).mean()) if len(samples) else math.nan
+
+def mean_losses(model, kinematics, samples, weights, parts=("paper",)) -> dict[str, float]:
+    """The means over `samples` of each loss part (nicag.cl.memory.LOSS_PARTS), from one
+    pass of the model."""
+    from nicag.train import evaluate_loss
+
+    if not len(samples):
+        return {part: math.nan for part in parts}
+    terms = evaluate_loss(model, kinematics, samples, weights)
+    return {part: float(getattr(terms, part).mean()) for part in parts}
 
 
 def _matrix(rows: list[list[float]], n: int) -> list[list[float | None]]:
@@ -183,8 +192,7 @@ def final_losses(model, kinematics, stream, weights, seed: int) -> dict:
         sets = stream.evaluation_sets(split, n - 1)
         plain = SampleSet.concat(sets)
         turned = SampleSet.concat([rotated(s, name, seed) for s, name in zip(sets, stream.order)])
-        out[f"{split}_plain"] = mean_loss(model, kinematics, plain, weights)
-        out[f"{split}_rotated"] = mean_loss(model, kinematics, turned, weights)
-        out[f"{split}_plain_wrist"] = mean_loss(model, kinematics, plain, weights, "wrist")
-        out[f"{split}_rotated_wrist"] = mean_loss(model, kinematics, turned, weights, "wrist")
+        for name, samples in (("plain", plain), ("rotated", turned)):
+            means = mean_losses(model, kinematics, samples, weights, ("paper", "wrist"))
+            out[f"{split}_{name}"], out[f"{split}_{name}_wrist"] = means["paper"], means["wrist"]
     return out
