@@ -13,7 +13,7 @@ import json
 import math
 import time
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -39,6 +39,11 @@ class TrainConfig:
     # epochs without a better validation loss; epochs whose validation loss is still at
     # the mean grasp's (`at_mean_grasp`) never count toward it
     early_stop_patience: int = 15
+    # the KL weight rises linearly from 1/n to its full value over the first n epochs of
+    # each training (each experience); 0 keeps it full throughout (the paper's protocol).
+    # Why: with one object a batch, a decoder that ignores the code is the easy way down
+    # the KL term, and the model then stays at the object's mean grasp (posterior collapse)
+    kl_warmup_epochs: int = 0
     seed: int = 0
     weights: LossWeights = field(default_factory=LossWeights)
     # the training terms beyond reconstruction (nicag.model.physics); OFF turns them off
@@ -71,6 +76,15 @@ TRAIN_PRESETS = {
 # left the mean grasp: a model that predicts each object's mean grasp scores 1.0 by
 # definition; the quick stream's models that learned their grasps ended near 0.07
 MEAN_GRASP_SHARE = 0.8
+
+
+def training_weights(config: TrainConfig, epoch: int) -> LossWeights:
+    """The loss weights that epoch `epoch` (from 0) trains with: `config.weights`, the KL
+    weight scaled by (epoch + 1) / `config.kl_warmup_epochs` during the warm-up."""
+    n = config.kl_warmup_epochs
+    if n <= 0 or epoch + 1 >= n:
+        return config.weights
+    return replace(config.weights, kl=config.weights.kl * (epoch + 1) / n)
 
 
 def at_mean_grasp(record: dict, share: float = MEAN_GRASP_SHARE) -> bool:
@@ -174,7 +188,9 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
         log_path: str | Path | None = None, progress: bool = False, description: str = "train",
         resume_path: str | Path | None = None, report=None) -> list[dict]:
     """The one training loop (`train_model` and every continual strategy run it): Adam at
-    `config.lr`, the rate times `config.lr_factor` on a plateau of the validation loss, at
+    `config.lr`, the rate times `config.lr_factor` on a plateau of the validation loss
+    (never while at the mean grasp), the KL weight warmed up over
+    `config.kl_warmup_epochs` (`training_weights`; the hooks get those weights), at
     most `config.epochs` epochs of minibatches drawn by `generator`, an early stop, and
     the weights of the best validation epoch (the training loss's without a validation
     set) restored at the end; with `config.weight_average`, those are the averaged weights.
@@ -238,6 +254,7 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             if stale >= config.early_stop_patience:
                 break
             hooks.before_epoch(epoch)
+            weights = training_weights(config, epoch)
             model.train()
             start, totals, seen = time.perf_counter(), {}, 0
             for batch in train.batches(config.batch_size, generator):
@@ -245,7 +262,7 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
                     batch = config.augmentation(batch, generator)
                 hooks.before_minibatch(batch)
                 with sharing(model):
-                    losses = hooks.minibatch_losses(model, kinematics, batch, config.weights)
+                    losses = hooks.minibatch_losses(model, kinematics, batch, weights)
                     if "current" not in losses:
                         raise InputError(f"{type(hooks).__name__}.minibatch_losses must give the batch's own loss as "
                                          f"'current'; it gave {', '.join(map(repr, losses)) or 'nothing'}")
@@ -279,7 +296,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             record["monitored"] = monitored
             record["at_mean_grasp"] = at_mean_grasp(record)
             record["seconds"] = time.perf_counter() - start
-            scheduler.step(monitored)
+            if not record["at_mean_grasp"]:  # a plateau at the mean grasp is no convergence: keep the rate
+                scheduler.step(monitored)
             history.append(record)
             if log:
                 log.write(json.dumps(record) + "\n")

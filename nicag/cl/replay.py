@@ -148,7 +148,7 @@ class ReplayStrategy(Strategy):
         with torch.no_grad():
             reference = kinematics.surface_points(Grasp.cat([together.grasps, old.grasp]).to(dtype=dtype))
         targets, old_posed = reference[:total], reference[total:]
-        weights = self.config.weights
+        weights = self.weights
         loss = grasp_loss(kinematics, out.grasp, together.grasps, out.mu, out.logvar, weights, out.rotation,
                           out.prior_mu, out.prior_logvar, surface_points=(posed, targets)).total
         teacher_loss = None

@@ -84,6 +84,9 @@ class Strategy:
     def __init__(self, model, config: TrainConfig | None = None, params=None, memory_size: int = 0, seed: int = 0):
         self.model = model
         self.config = config or TrainConfig()
+        # the loss weights of the step in progress (`config.weights` but for the KL warm-up,
+        # nicag.train.training_weights); outside training, `config.weights`
+        self.weights = self.config.weights
         self.params = coerce_params(self.Params, params)
         if isinstance(memory_size, bool) or not isinstance(memory_size, int) or memory_size < 0:
             raise InputError(f"memory_size must be a non-negative integer, got {memory_size!r}")
@@ -164,7 +167,7 @@ class Strategy:
     def batch_loss(self, samples, sample: bool | None = None) -> torch.Tensor:
         """Per-sample grasp loss of `samples` under the current model (nicag.losses)."""
         return model_loss(self.model, self.kinematics, samples.points, samples.grasps, samples.object_index,
-                          self.config.weights, sample=sample).total
+                          self.weights, sample=sample).total
 
     # ---- state for checkpoints -----------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -237,7 +240,7 @@ class Strategy:
                        progress=options.progress, description=options.description or self.name,
                        resume_path=options.resume_path, report=options.report)
         finally:
-            self.batch, self.losses = None, {}
+            self.batch, self.losses, self.weights = None, {}, self.config.weights
 
 
 @dataclasses.dataclass
@@ -261,6 +264,7 @@ class _StrategyHooks(LoopHooks):
         self.strategy = strategy
 
     def minibatch_losses(self, model, kinematics, batch, weights):
+        self.strategy.weights = weights
         self.strategy.losses = self.strategy.minibatch_losses(batch)
         return self.strategy.losses
 

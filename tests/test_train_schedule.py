@@ -1,0 +1,99 @@
+"""The training loop's schedule (nicag.train.fit): the KL warm-up, worked out by hand, and a
+learning rate that a plateau at the mean grasp does not lower."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+import nicag
+from cl_helpers import tiny_model, tiny_stream
+from nicag.cl.template import make_strategy
+from nicag.losses import LossWeights
+from nicag.model.physics import OFF
+from nicag.train import LoopHooks, TrainConfig, fit, training_weights
+
+
+@pytest.fixture(scope="module")
+def dlr():
+    return nicag.load_hand("dlr_hit2")
+
+
+def test_kl_warmup_weights_worked_by_hand():
+    config = TrainConfig(weights=LossWeights(kl=0.6), kl_warmup_epochs=4)
+    assert [training_weights(config, e).kl for e in range(6)] == pytest.approx([0.15, 0.3, 0.45, 0.6, 0.6, 0.6])
+    assert training_weights(config, 0).vertices == config.weights.vertices  # only the KL weight warms up
+    assert training_weights(TrainConfig(weights=LossWeights(kl=0.6)), 0).kl == 0.6  # no warm-up: full from the start
+
+
+class _Recorder(LoopHooks):
+    def __init__(self):
+        self.kl = []
+
+    def minibatch_losses(self, model, kinematics, batch, weights):
+        self.kl.append(weights.kl)
+        return super().minibatch_losses(model, kinematics, batch, weights)
+
+
+def test_fit_trains_each_epoch_with_the_warmed_kl_weight(dlr):
+    stream = tiny_stream(dlr, count=1, m=8)
+    with stream.phase(0) as phase:
+        train = phase.train()
+    hooks = _Recorder()
+    config = TrainConfig(epochs=3, batch_size=len(train), weights=LossWeights(kl=0.6), kl_warmup_epochs=4, physics=OFF)
+    fit(tiny_model(dlr), train, None, config, generator=torch.Generator().manual_seed(0), hooks=hooks)
+    assert hooks.kl == pytest.approx([0.15, 0.3, 0.45])  # one batch an epoch
+
+
+def test_a_strategy_trains_with_the_warmed_weights_and_is_judged_with_full_ones(dlr):
+    config = TrainConfig(epochs=2, batch_size=64, weights=LossWeights(kl=0.6), kl_warmup_epochs=2, physics=OFF)
+    strategy = make_strategy("er", tiny_model(dlr), config, memory_size=4)
+    seen = []
+    strategy.on("before_backward", lambda s: seen.append((s.experience_index, s.weights.kl)))
+    strategy.train_stream(tiny_stream(dlr, count=2, m=8))
+    # the warm-up starts again with each experience
+    assert seen == [(0, pytest.approx(0.3)), (0, 0.6), (1, pytest.approx(0.3)), (1, 0.6)]
+    assert strategy.weights.kl == 0.6  # outside training: the weights the L is reported in
+
+
+def _mean_grasp_model(hand, samples):
+    """A tiny GraspCVAE whose decoder gives the samples' mean grasp whatever its input."""
+    from nicag.losses import mean_grasps
+
+    model = tiny_model(hand)
+    with torch.no_grad():
+        _, frames = model._condition(samples.points, None)
+        vector = model.grasp_vector(mean_grasps(samples), frames)[0]
+        joints = ((vector[9:] + 1) / 2).clamp(1e-4, 1 - 1e-4)
+        model.decoder[-1].weight.zero_()
+        model.decoder[-1].bias.copy_(torch.cat([vector[:9], torch.log(joints / (1 - joints))]))
+    return model
+
+
+def test_a_plateau_at_the_mean_grasp_keeps_the_learning_rate(dlr):
+    """A model at the mean grasp, moving too slowly to improve: every epoch is a plateau.
+    With patience 1, ReduceLROnPlateau alone lowers the rate by the third epoch; at the
+    mean grasp the rate stays, and no early stop cuts the run short."""
+    stream = tiny_stream(dlr, count=1, m=8)
+    with stream.phase(0) as phase:
+        train = phase.train()
+    model = _mean_grasp_model(dlr, train)
+    config = TrainConfig(epochs=5, batch_size=len(train), lr=1e-6, min_lr=0.0, plateau_patience=1,
+                         early_stop_patience=1, physics=OFF)
+    history = fit(model, train, train, config, generator=torch.Generator().manual_seed(0))
+    assert all(r["at_mean_grasp"] for r in history)
+    assert len(history) == 5 and [r["lr"] for r in history] == [1e-6] * 5
+
+    # the same schedule once the mean grasp is left behind (a detector that never fires) does lower it
+    import nicag.train as train_module
+
+    original = train_module.at_mean_grasp
+    try:
+        train_module.at_mean_grasp = lambda record: False
+        history = fit(_mean_grasp_model(dlr, train), train, train, dataclasses.replace(config, early_stop_patience=99),
+                      generator=torch.Generator().manual_seed(0))
+    finally:
+        train_module.at_mean_grasp = original
+    assert history[-1]["lr"] < 1e-6
