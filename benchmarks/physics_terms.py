@@ -4,7 +4,7 @@ dataset, every model judged the same way, side by side in one run.
     python benchmarks/physics_terms.py --data DATA --out DIR [--configs off default no_contact ...]
                                        [-n 10] [--unseen 8] [--epochs E] [--seed 0]
                                        [--rows own refined ...] [--splits seen unseen scans]
-                                       [--scans DIR]
+                                       [--scans DIR] [--oversample K] [--temperature T]
 
 Each configuration trains the IID-Offline model (`nicag train`'s quick preset: the union
 of the dataset's train splits, validation on the union of its val splits) with the
@@ -13,7 +13,7 @@ is judged, not trained again), then draws n grasps per object on the dataset's s
 objects and on unseen adversarial ones and judges them under the headline success test,
 the paper's reading beside it:
 
-- own: `generate_grasps` as `nicag generate` draws them (5 codes per grasp, the draws of
+- own: `generate_grasps` as `nicag generate` draws them (50 codes per grasp, the draws of
   lowest grasp energy kept);
 - every draw: one code per grasp, nothing selected;
 - refined: the own grasps after `nicag.refine.refine_grasps`;
@@ -23,6 +23,8 @@ the paper's reading beside it:
 With `--scans DIR` the mesh files in DIR are judged as a third split, "scans": grasps
 generated from each file in its own frame (as `nicag generate` writes them), moved into the
 centred frame to simulate. `--rows` and `--splits` judge only some rows and splits.
+`--oversample K` and `--temperature T` draw the own grasps (and every draw) with K codes
+per grasp and the prior's scale T (generate's defaults: 5 and 1).
 
 The validation columns: the reconstruction loss of the best epoch (val_total: the paper's L
 plus nicag's wrist terms, nicag.losses), the mean-grasp baseline, and whether training left the mean grasp.
@@ -51,8 +53,11 @@ CONFIGS = {
     "no_contact": {"contact": 0.0},
     "no_self_penetration": {"self_penetration": 0.0},
     "no_prior": {"prior_draws": 0},
-    "pen_x3": {"hand_in_object": 90.0, "object_in_hand": 9.0},
-    "pen_div3": {"hand_in_object": 10.0, "object_in_hand": 1.0},
+    "pen_x3": {"hand_in_object": 9.0, "object_in_hand": 0.9},
+    "pen_div3": {"hand_in_object": 1.0, "object_in_hand": 0.1},
+    # the weights set from the terms' sizes, the defaults until the sweep of 2026-12-24
+    "x10": {"hand_in_object": 30.0, "object_in_hand": 3.0, "contact": 6.0, "self_penetration": 30.0,
+            "joint_limits": 3.0},
 }
 
 
@@ -84,25 +89,28 @@ def train(dataset, folder: Path, name: str, epochs: int | None, seed: int):
 ROWS = ("own", "every draw", "refined", "random wrist refined")
 
 
-def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None):
+def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None, oversample=None, temperature=1.0):
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
     from nicag.grasp import Grasp
     from nicag.model.generate import generate_grasps
     from nicag.refine import refine_grasps
 
+    from nicag.model.cvae import DEFAULT_OVERSAMPLE
+
+    drawing = {"oversample": oversample or DEFAULT_OVERSAMPLE, "temperature": temperature}
     judged = {name: [] for name in rows}
     for k, obj in enumerate(objects):
         if files and obj.name in files:
             # a mesh file: generated from the file as a user would, in its own frame, then
             # moved into the centred frame the simulation works in
-            placed = generate_grasps(model, files[obj.name], n=n, seed=seed + k)
+            placed = generate_grasps(model, files[obj.name], n=n, seed=seed + k, **drawing)
             own = Grasp(placed.t - placed.t.new_tensor(obj.origin), placed.q, placed.theta)
         else:
-            own = generate_grasps(model, obj, n=n, seed=seed + k)
+            own = generate_grasps(model, obj, n=n, seed=seed + k, **drawing)
         if "own" in judged:
             judged["own"].append(evaluate_grasps(hand, obj, own, sim_config=sim_config))
         if "every draw" in judged:
-            draws = generate_grasps(model, obj, n=n, seed=seed + k, oversample=1)
+            draws = generate_grasps(model, obj, n=n, seed=seed + k, oversample=1, temperature=temperature)
             judged["every draw"].append(evaluate_grasps(hand, obj, draws, sim_config=sim_config))
         if "refined" in judged:
             judged["refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, own, seed=seed + k),
@@ -130,6 +138,8 @@ def main() -> None:
                         help="which splits to judge (scans only with --scans)")
     parser.add_argument("--rows", nargs="+", default=list(ROWS), choices=ROWS,
                         help="which grasps to judge (an ablation may judge the own grasps only)")
+    parser.add_argument("--oversample", type=int, help="codes drawn per own grasp (default: generate's)")
+    parser.add_argument("--temperature", type=float, default=1.0, help="the prior's scale for the draws")
     args = parser.parse_args()
 
     from nicag.data.storage import open_dataset
@@ -161,9 +171,15 @@ def main() -> None:
         if not args.no_judge:
             for split in args.splits:
                 if split in splits:
-                    line[split] = judge(model, hand, splits[split], args.n, args.seed, sim_config, args.rows, files)
+                    line[split] = judge(model, hand, splits[split], args.n, args.seed, sim_config, args.rows, files,
+                                        args.oversample, args.temperature)
         line["seconds"] = time.perf_counter() - start
         judged = "_".join(sorted(k for k in splits if k in line))
+        from nicag.model.cvae import DEFAULT_OVERSAMPLE
+
+        line["drawing"] = {"oversample": args.oversample or DEFAULT_OVERSAMPLE, "temperature": args.temperature}
+        if args.oversample or args.temperature != 1.0:
+            judged += f"_o{args.oversample or 'default'}_t{args.temperature:g}"
         (out / name / f"result_{judged}.json").write_text(json.dumps(line, indent=1))
         print(f"== {name}: {len(history)} epochs, best {best['epoch']}, val L {best['val_total']:.1f} "
               f"(baseline {best['val_baseline']:.1f}, at mean grasp: {best['at_mean_grasp']})", flush=True)

@@ -43,7 +43,7 @@ def test_generate_cli_writes_grasps_and_refuses_bad_input(dlr, tmp_path):
     data = np.load(out)
     assert data["t"].shape == (7, 3) and data["q"].shape == (7, 4) and data["theta"].shape == (7, 20)
     assert str(data["hand"]) == "dlr_hit2" and list(data["joint_names"])[0] == "thumb_j0"
-    assert int(data["oversample"]) == 5  # the default, recorded
+    assert int(data["oversample"]) == 50  # the default, recorded
     (tmp_path / "junk.pt").write_text("not a checkpoint")
     for args, message in (
         (("--checkpoint", str(tmp_path / "junk.pt"), "--object", str(mesh_path)), "junk.pt is corrupt"),

@@ -30,7 +30,7 @@ def add_parser(sub) -> None:
     gen.add_argument("-n", type=int, default=20, help="grasps to generate (default 20)")
     gen.add_argument("--seed", type=int, default=0, help="seed of the drawn codes (default 0)")
     gen.add_argument("--oversample", type=int, metavar="K",
-                     help="draw K codes per grasp and keep those of lowest grasp energy (default 5; 1 keeps every draw)")
+                     help="draw K codes per grasp and keep those of lowest grasp energy (default 50; 1 keeps every draw)")
     gen.add_argument("--out", required=True, help="grasps file to write (.npz: t, q, theta, frame, origin, ...)")
     gen.add_argument("--render", metavar="PNG", help="also draw the grasps on the object")
     gen.set_defaults(run=run_generate)

@@ -18,8 +18,11 @@ from nicag.model.config import ModelConfig
 from nicag.model.layers import PointNetEncoder, residual_mlp
 from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
 
-# codes drawn per generated grasp; those of lowest grasp energy are kept (GraspCVAE.generate)
-DEFAULT_OVERSAMPLE = 5
+# codes drawn per generated grasp; those of lowest grasp energy are kept (GraspCVAE.generate).
+# On the quick stream (IID-Offline, no training terms) 5, 50 and 100 codes a grasp kept
+# grasps that held 21.7%, 63.3% and 64.2% on seen objects (11.2%, 35.0%, 35.0% unseen):
+# 50 is where it stops paying; it costs about 33 ms a grasp on one core (docs/model.md)
+DEFAULT_OVERSAMPLE = 50
 GENERATION_SELECTIONS = ("energy", "consistency")
 
 

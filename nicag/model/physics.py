@@ -39,17 +39,18 @@ class PhysicsWeights:
 
     prior_draws: grasps decoded from prior codes per training grasp (0: the terms score
     reconstructions only). cloud_points: object points that the object-in-hand term
-    checks (an even subset of each cloud). The defaults are set from the terms' sizes (a
-    1 cm overlap of one sphere costs about what a 1 cm reconstruction error of the vertices
-    does, 0.3 in the paper's units of nicag.losses); the model trained with them beside
-    one trained without is in benchmarks/README.md ("Training terms"); see docs/model.md.
+    checks (an even subset of each cloud). The defaults come from a sweep on the quick
+    stream in the paper's units (docs/model.md, "Training terms"): a tenth of the weights
+    set from the terms' sizes (30 / 3 / 6 / 30 / 3) kept the model's own grasps holding
+    69.2% / 32.5% (seen / unseen) against 34.2% / 12.5% with those and 63.3% / 35.0%
+    with no term, at the lowest validation L of the three.
     """
 
-    hand_in_object: float = 30.0
-    object_in_hand: float = 3.0
-    contact: float = 6.0
-    self_penetration: float = 30.0
-    joint_limits: float = 3.0
+    hand_in_object: float = 3.0
+    object_in_hand: float = 0.3
+    contact: float = 0.6
+    self_penetration: float = 3.0
+    joint_limits: float = 0.3
     prior_draws: int = 1
     cloud_points: int = 256
 
