@@ -154,9 +154,11 @@ def main() -> None:
     unseen = list(load_object_set("adversarial", n=args.unseen, seed=args.seed + 1))
     splits, files = {"seen": seen, "unseen": unseen}, {}
     if args.scans:
-        from nicag.objects import is_mesh_file, load_object
+        from nicag.objects import load_object
+        from nicag.objects.folder import MESH_SUFFIXES
 
-        paths = sorted(str(f) for f in Path(args.scans).iterdir() if is_mesh_file(str(f)))
+        # the mesh files only: a scan's material (.mtl) and texture files lie beside them
+        paths = sorted(str(f) for f in Path(args.scans).iterdir() if f.suffix.lower() in MESH_SUFFIXES)
         splits["scans"] = [load_object(f) for f in paths]
         files = {obj.name: f for obj, f in zip(splits["scans"], paths)}
     out = Path(args.out)
