@@ -54,6 +54,11 @@ class TrainConfig:
     # is what validation judges and what training returns; None uses the last step's weights
     weight_average: float | None = None
 
+    def __post_init__(self):
+        n = self.kl_warmup_epochs
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise InputError(f"TrainConfig.kl_warmup_epochs must be a non-negative integer, got {n!r}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -80,8 +85,9 @@ MEAN_GRASP_SHARE = 0.8
 
 def training_weights(config: TrainConfig, epoch: int) -> LossWeights:
     """The loss weights that epoch `epoch` (from 0) trains with: `config.weights`, the KL
-    weight scaled by (epoch + 1) / `config.kl_warmup_epochs` during the warm-up."""
-    n = config.kl_warmup_epochs
+    weight scaled by (epoch + 1) / n during the warm-up, n = `config.kl_warmup_epochs`
+    but at most `config.epochs` (a shortened training still ends at the full weight)."""
+    n = min(config.kl_warmup_epochs, config.epochs)
     if n <= 0 or epoch + 1 >= n:
         return config.weights
     return replace(config.weights, kl=config.weights.kl * (epoch + 1) / n)

@@ -24,3 +24,19 @@ def random_grasps(hand, n, seed=0, dtype=torch.float32):
 def cloud(n=256, seed=0):
     points, _ = trimesh.sample.sample_surface(trimesh.creation.cylinder(radius=0.04, height=0.15), n, seed=seed)
     return torch.tensor(points, dtype=torch.float32)
+
+
+def mean_grasp_model(hand, samples, config=TINY):
+    """A GraspCVAE whose decoder gives the samples' mean grasp whatever its input."""
+    from nicag.losses import mean_grasps
+    from nicag.model import GraspCVAE
+
+    model = GraspCVAE(hand, config)
+    with torch.no_grad():
+        _, frames = model._condition(samples.points, None)
+        vector = model.grasp_vector(mean_grasps(samples), frames)[0]
+        joints = ((vector[9:] + 1) / 2).clamp(1e-4, 1 - 1e-4)
+        last = model.decoder[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.cat([vector[:9], torch.log(joints / (1 - joints))]))
+    return model

@@ -12,7 +12,7 @@ import torch
 import trimesh
 
 import nicag
-from model_helpers import TINY, random_grasps
+from model_helpers import TINY, mean_grasp_model, random_grasps
 from nicag.data.experience import object_field
 from nicag.data.samples import SampleSet
 from nicag.energy import terms
@@ -199,23 +199,6 @@ def _one_object_samples(hand, n=12):
     return SampleSet(cloud[None], torch.zeros(n, dtype=torch.long), random_grasps(hand, n))
 
 
-def _mean_grasp_model(hand, samples):
-    """A GraspCVAE whose decoder gives the samples' mean grasp whatever its input."""
-    from nicag.losses import mean_grasps
-
-    model = GraspCVAE(hand, TINY)
-    mean = mean_grasps(samples)
-    with torch.no_grad():
-        _, frames = model._condition(samples.points, None)
-        vector = model.grasp_vector(mean, frames)[0]
-        joints = ((vector[9:] + 1) / 2).clamp(1e-4, 1 - 1e-4)
-        raw = torch.cat([vector[:9], torch.log(joints / (1 - joints))])
-        last = model.decoder[-1]
-        last.weight.zero_()
-        last.bias.copy_(raw)
-    return model
-
-
 def test_the_mean_grasp_detector_flags_a_model_at_the_mean_grasp_and_not_one_that_learned(dlr):
     from nicag.losses import mean_grasp_loss
     from nicag.model.physics import OFF
@@ -224,7 +207,7 @@ def test_the_mean_grasp_detector_flags_a_model_at_the_mean_grasp_and_not_one_tha
     samples = _one_object_samples(dlr)
     kin = dlr.kinematics(dtype=torch.float32)
     baseline = float(mean_grasp_loss(kin, samples).mean())
-    at_mean = _mean_grasp_model(dlr, samples)
+    at_mean = mean_grasp_model(dlr, samples)
     terms = evaluate_loss(at_mean, kin, samples)
     recon = float((terms.total - terms.kl).mean())
     assert math.isclose(recon, baseline, rel_tol=1e-3)  # the mean grasp's own loss: exactly the baseline

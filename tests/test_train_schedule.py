@@ -9,8 +9,10 @@ import pytest
 import torch
 
 import nicag
-from cl_helpers import tiny_model, tiny_stream
+from cl_helpers import TINY_CLOUD, tiny_model, tiny_stream
+from model_helpers import mean_grasp_model
 from nicag.cl.template import make_strategy
+from nicag.errors import InputError
 from nicag.losses import LossWeights
 from nicag.model.physics import OFF
 from nicag.train import LoopHooks, TrainConfig, fit, training_weights
@@ -26,6 +28,15 @@ def test_kl_warmup_weights_worked_by_hand():
     assert [training_weights(config, e).kl for e in range(6)] == pytest.approx([0.15, 0.3, 0.45, 0.6, 0.6, 0.6])
     assert training_weights(config, 0).vertices == config.weights.vertices  # only the KL weight warms up
     assert training_weights(TrainConfig(weights=LossWeights(kl=0.6)), 0).kl == 0.6  # no warm-up: full from the start
+    # a training shorter than the warm-up still ends at the full weight: 3 epochs, 0.2 / 0.4 / 0.6
+    short = TrainConfig(epochs=3, weights=LossWeights(kl=0.6), kl_warmup_epochs=100)
+    assert [training_weights(short, e).kl for e in range(3)] == pytest.approx([0.2, 0.4, 0.6])
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True, "10"])
+def test_a_bad_warmup_is_refused_naming_it(bad):
+    with pytest.raises(InputError, match="kl_warmup_epochs must be a non-negative integer"):
+        TrainConfig(kl_warmup_epochs=bad)
 
 
 class _Recorder(LoopHooks):
@@ -42,9 +53,10 @@ def test_fit_trains_each_epoch_with_the_warmed_kl_weight(dlr):
     with stream.phase(0) as phase:
         train = phase.train()
     hooks = _Recorder()
-    config = TrainConfig(epochs=3, batch_size=len(train), weights=LossWeights(kl=0.6), kl_warmup_epochs=4, physics=OFF)
+    config = TrainConfig(epochs=5, batch_size=len(train), weights=LossWeights(kl=0.6), kl_warmup_epochs=4, physics=OFF,
+                         early_stop_patience=99)
     fit(tiny_model(dlr), train, None, config, generator=torch.Generator().manual_seed(0), hooks=hooks)
-    assert hooks.kl == pytest.approx([0.15, 0.3, 0.45])  # one batch an epoch
+    assert hooks.kl == pytest.approx([0.15, 0.3, 0.45, 0.6, 0.6])  # one batch an epoch
 
 
 def test_a_strategy_trains_with_the_warmed_weights_and_is_judged_with_full_ones(dlr):
@@ -59,17 +71,8 @@ def test_a_strategy_trains_with_the_warmed_weights_and_is_judged_with_full_ones(
 
 
 def _mean_grasp_model(hand, samples):
-    """A tiny GraspCVAE whose decoder gives the samples' mean grasp whatever its input."""
-    from nicag.losses import mean_grasps
-
-    model = tiny_model(hand)
-    with torch.no_grad():
-        _, frames = model._condition(samples.points, None)
-        vector = model.grasp_vector(mean_grasps(samples), frames)[0]
-        joints = ((vector[9:] + 1) / 2).clamp(1e-4, 1 - 1e-4)
-        model.decoder[-1].weight.zero_()
-        model.decoder[-1].bias.copy_(torch.cat([vector[:9], torch.log(joints / (1 - joints))]))
-    return model
+    torch.manual_seed(0)
+    return mean_grasp_model(hand, samples, TINY_CLOUD)
 
 
 def test_a_plateau_at_the_mean_grasp_keeps_the_learning_rate(dlr):
