@@ -106,7 +106,7 @@ class GraspEnergy:
 
         centres = self._to_world(poses, rotation, t, body.sphere_link.expand(len(t), -1), body.sphere_centre)
         pen = terms.sphere_overlap(body.sphere_radius, self.field.distance(centres))
-        spen = terms.self_overlap(centres[:, body.finger_spheres], body.pair, body.pair_reach)
+        spen = body.self_overlap(poses, centres)
         joints = terms.beyond_limits(free, self.lower, self.upper)
         return {"fc": fc, "dis": pad_distance.abs().sum(-1), "pen": pen, "spen": spen,
                 "joints": joints}

@@ -129,8 +129,7 @@ def grasp_terms(kinematics, body, grasps: Grasp, free: torch.Tensor, lower, uppe
         pad_distance = energy_terms.cloud_distance(body.pads(poses), clouds, cloud_index)
         out["contact"] = energy_terms.finger_contact(pad_distance, body.pad_finger, body.fingers)
     if "self_penetration" in which:
-        out["self_penetration"] = energy_terms.self_overlap(centres[:, body.finger_spheres], body.pair.to(centres.dtype),
-                                                            body.pair_reach.to(centres.dtype))
+        out["self_penetration"] = body.self_overlap(poses, centres)
     if "joint_limits" in which:
         out["joint_limits"] = energy_terms.beyond_limits(free, lower, upper)
     return out
