@@ -4,12 +4,19 @@ adversarial objects, scaling from 1 to 2 processes, and the quick preset end to 
     python benchmarks/synthesis.py [--hand dlr_hit2] [--synthesizer sample_and_close|optimize]
                                    [--test default|paper] [--budget N] [--objects 6] [--grasps 100]
                                    [--skip-scaling] [--skip-quick] [--out results.json]
+                                   [--baseline KEY=VALUE ...]
 
 Rates: each object alone in this process (the synthesizer's `synthesize`), CPU seconds of
 this process, judged by the default success test or a named SimConfig preset. Scaling: `make_dataset` over the same household objects with 1 and with 2
 worker processes, wall clock. Quick preset: `make_dataset(..., preset="quick")` from an
 empty folder, wall clock (convex decompositions cached on disk beforehand are reused).
 Prints a markdown section for benchmarks/README.md.
+
+--baseline KEY=VALUE ... [--set KEY=VALUE ...] (config fields of the synthesizer, e.g.
+`max_pad_distance=0.01`, a looser contact rule): the rates are measured for
+the defaults and for that baseline, object by object in turn in this one process, and
+printed side by side; --set changes fields for both; scaling and the quick preset are
+skipped.
 """
 
 from __future__ import annotations
@@ -25,8 +32,9 @@ import time
 from pathlib import Path
 
 
-def synthesizer_for(hand, name: str, test: str, budget: int | None):
-    """The synthesizer `name` judging by the success test `test` ("default" or a SimConfig preset)."""
+def synthesizer_for(hand, name: str, test: str, budget: int | None, overrides: dict | None = None):
+    """The synthesizer `name` judging by the success test `test` ("default" or a SimConfig
+    preset), with config fields `overrides` changed."""
     import dataclasses
 
     from nicag import plugins
@@ -37,7 +45,7 @@ def synthesizer_for(hand, name: str, test: str, budget: int | None):
     chosen = default if test == "default" else SimConfig.preset(test)
     sim = {f.name: getattr(chosen, f.name) for f in dataclasses.fields(SimConfig)
            if getattr(chosen, f.name) != getattr(default, f.name)}
-    changes = {"sim": sim} | ({"max_attempts": budget} if budget else {})
+    changes = {"sim": sim} | ({"max_attempts": budget} if budget else {}) | dict(overrides or {})
     return factory(hand, factory.config_class().replace(**changes))
 
 
@@ -72,6 +80,67 @@ def rates(hand, set_name: str, count: int, grasps: int, synthesizer_name: str = 
         print(f"{obj.name:<28} {len(result):>4} grasps {result.attempts:>6} candidates "
               f"{len(result) / cpu:6.2f} grasps/CPU-s  accept {result.acceptance:6.1%}", flush=True)
     return rows
+
+
+def _rate(synthesizer, obj, grasps: int, seed: int) -> dict:
+    cpu = time.process_time()
+    result = synthesizer.synthesize(obj, grasps, seed=seed, progress=False)
+    cpu = time.process_time() - cpu
+    return {"grasps": len(result), "attempts": result.attempts, "simulated": result.simulated, "cpu_s": cpu,
+            "stopped": result.stopped, "rejections": result.rejections}
+
+
+def compare_rates(hand, set_name: str, count: int, grasps: int, name: str, test: str, budget: int | None,
+                  baseline: dict, common: dict) -> list[dict]:
+    """Per object: the defaults' and the baseline's kept grasps, candidates, CPU seconds."""
+    from nicag.objects import load_object_set
+
+    pair = {"defaults": synthesizer_for(hand, name, test, budget, common),
+            "baseline": synthesizer_for(hand, name, test, budget, common | baseline)}
+    rows = []
+    objects = load_object_set(set_name)
+    for k in range(min(count, len(objects))):
+        obj = objects[k]
+        obj.convex_parts()
+        row = {"object": obj.name} | {label: _rate(s, obj, grasps, k) for label, s in pair.items()}
+        rows.append(row)
+        print(f"{obj.name:<28} " + "  ".join(f"{label} {r['grasps']:>4} grasps {r['attempts']:>5} candidates "
+                                              f"{r['grasps'] / r['cpu_s']:5.2f}/CPU-s"
+                                              for label, r in ((lb, row[lb]) for lb in pair)), flush=True)
+    return rows
+
+
+def compare_markdown(rows: list[dict], baseline: dict, header: str) -> str:
+    given = " ".join(f"{k}={v}" for k, v in baseline.items())
+    lines = [header, "", f"Defaults against the baseline `{given}`, the same objects and seeds, in turn in one process.", "",
+             "| object | grasps (defaults / baseline) | candidates | CPU s | grasps / CPU-s |",
+             "|---|---:|---:|---:|---:|"]
+
+    def cell(key, fmt="{}"):
+        return lambda r: f"{fmt.format(r['defaults'][key])} / {fmt.format(r['baseline'][key])}"
+
+    for r in rows:
+        lines.append(f"| {r['object']} | {cell('grasps')(r)} | {cell('attempts')(r)} | {cell('cpu_s', '{:.0f}')(r)} | "
+                     f"{r['defaults']['grasps'] / r['defaults']['cpu_s']:.2f} / {r['baseline']['grasps'] / r['baseline']['cpu_s']:.2f} |")
+    total = {label: {k: sum(r[label][k] for r in rows) for k in ("grasps", "attempts", "cpu_s")} for label in ("defaults", "baseline")}
+    lines.append(f"| **all** | {total['defaults']['grasps']} / {total['baseline']['grasps']} | "
+                 f"{total['defaults']['attempts']} / {total['baseline']['attempts']} | "
+                 f"{total['defaults']['cpu_s']:.0f} / {total['baseline']['cpu_s']:.0f} | "
+                 f"**{total['defaults']['grasps'] / total['defaults']['cpu_s']:.2f} / "
+                 f"{total['baseline']['grasps'] / total['baseline']['cpu_s']:.2f}** |")
+    return "\n".join(lines) + "\n"
+
+
+def _overrides(pairs: list[str]) -> dict:
+    """{field: value} from KEY=VALUE strings (numbers as numbers)."""
+    out = {}
+    for pair in pairs:
+        key, _, value = pair.partition("=")
+        try:
+            out[key] = int(value)
+        except ValueError:
+            out[key] = float(value)
+    return out
 
 
 def scaling(hand, objects: int, grasps: int) -> list[dict]:
@@ -165,6 +234,9 @@ def main() -> None:
     parser.add_argument("--skip-scaling", action="store_true")
     parser.add_argument("--skip-quick", action="store_true")
     parser.add_argument("--out", help="also write the figures as JSON here")
+    parser.add_argument("--baseline", nargs="+", metavar="KEY=VALUE", help="compare the defaults with these config fields")
+    parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="with --baseline: config fields changed for both (e.g. the quick preset's give_up_after=128)")
     args = parser.parse_args()
 
     import torch
@@ -174,6 +246,19 @@ def main() -> None:
 
     torch.set_num_threads(1)
     hand = nicag.load_hand(args.hand)
+    if args.baseline:
+        baseline = _overrides(args.baseline)
+        header = (f"### {datetime.date.today().isoformat()}, {cpu_name()}, {os.cpu_count()} CPU cores (shared)\n\n"
+                  f"`python benchmarks/synthesis.py --hand {args.hand} --synthesizer {args.synthesizer} --objects {args.objects} "
+                  f"--grasps {args.grasps}{f' --budget {args.budget}' if args.budget else ''} --baseline {' '.join(args.baseline)}"
+                  f"{' --set ' + ' '.join(args.set) if args.set else ''}`")
+        for set_name, count in (("household", args.objects), ("adversarial", args.adversarial or 0)):
+            if count:
+                rows = compare_rates(hand, set_name, count, args.grasps, args.synthesizer, args.test, args.budget, baseline,
+                                     _overrides(args.set))
+                print()
+                print(compare_markdown(rows, baseline, header + f" ({set_name})"))
+        return
     results = {
         "date": datetime.date.today().isoformat(),
         "machine": f"{cpu_name()}, {os.cpu_count()} CPU cores (shared), Python {platform.python_version()}",

@@ -16,6 +16,9 @@ CYLINDER_SECTIONS = 24
 SPHERE_SUBDIVISIONS = 2
 
 
+CLOSED_BY = "nicag_closed_by"  # metadata key of a link mesh that the file left open
+
+
 @lru_cache(maxsize=64)
 def _load_mesh_file(path: Path):
     import trimesh
@@ -26,7 +29,20 @@ def _load_mesh_file(path: Path):
         raise URDFError(f"mesh file {path} could not be read: {exc}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise URDFError(f"mesh file {path} holds no triangles")
+    if not np.isfinite(mesh.vertices).all():
+        raise URDFError(f"mesh file {path} has NaN or inf vertex coordinates")
+    if not mesh.is_watertight:
+        # an open shell has no inside for the contact checks; MuJoCo collides a mesh as its
+        # convex hull anyway, so the hull is the solid the simulation already uses
+        hull = mesh.convex_hull
+        hull.metadata[CLOSED_BY] = "convex hull"
+        return hull
     return mesh
+
+
+def is_closed_by_hull(mesh) -> bool:
+    """True for a link mesh read from an open file and taken as its convex hull."""
+    return mesh.metadata.get(CLOSED_BY) == "convex hull"
 
 
 def geometry_mesh(geometry: Geometry):
@@ -41,7 +57,9 @@ def geometry_mesh(geometry: Geometry):
     elif geometry.kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=geometry.size[0])
     elif geometry.kind == "mesh":
-        mesh = _load_mesh_file(geometry.mesh_path).copy()
+        loaded = _load_mesh_file(geometry.mesh_path)
+        mesh = loaded.copy()
+        mesh.metadata.update(loaded.metadata)
         mesh.apply_scale(geometry.scale)
     else:  # read_urdf only produces the kinds above
         raise URDFError(f"unsupported geometry kind {geometry.kind!r}")

@@ -191,6 +191,29 @@ def test_a_hand_of_mesh_files(tmp_path, kind):
                                                                  for f in THREE], 0.7), atol=1e-9)
 
 
+def test_an_open_link_mesh_is_taken_as_its_convex_hull(tmp_path):
+    # published hands ship open shells (a missing face); the contact checks need an inside
+    path = hand_urdf(tmp_path, "open_palm", THREE, kind="stl")
+    palm_file = tmp_path / "meshes" / "palm.stl"
+    box = trimesh.load(palm_file, force="mesh")
+    open_box = trimesh.Trimesh(box.vertices, box.faces[2:], process=False)  # two triangles gone
+    assert not open_box.is_watertight
+    open_box.export(palm_file)
+    hand = nicag.load_hand(path)
+    from nicag.contact import ContactEvaluator
+    from nicag.geometry import geometry_mesh, is_closed_by_hull
+
+    (palm,) = [geometry_mesh(g) for g in hand.urdf_info.geometry["palm"]]
+    assert palm.is_watertight and is_closed_by_hull(palm)
+    assert palm.volume == pytest.approx(PALM_SIDE * PALM_SIDE * PALM_TOP, rel=1e-6)  # the box (STL: float32)
+    finger = geometry_mesh(hand.urdf_info.geometry["f1_link1"][0])
+    assert not is_closed_by_hull(finger)  # closed files are read as they are
+    ContactEvaluator(hand, trimesh.creation.icosphere(radius=0.03), pitch=0.005)  # refused before
+    out = subprocess.run([sys.executable, "-m", "nicag.cli.main", "hands", "show", str(path)], check=True,
+                         capture_output=True, text=True).stdout
+    assert "open meshes, taken as their convex hulls (as MuJoCo collides them): palm\n" in out
+
+
 # (c) a three-fingered gripper: one motor, every other joint a <mimic> of it; fingers at
 # 120 degrees around the palm centre, each curling toward it: approach +z by symmetry
 GRIPPER = [Finger(f"finger{k}", (SPREAD * math.cos(a), SPREAD * math.sin(a)), (-math.cos(a), -math.sin(a)),

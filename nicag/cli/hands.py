@@ -33,21 +33,23 @@ def run_show(args) -> int:
     spec = hand.spec
     coupled = {c.follower: c for c in spec.couplings}
     print(f"hand {spec.name}: {spec.dof} joints ({len(spec.free_joints)} free), URDF {spec.urdf}")
-    print(f"{'joint':<14}{'lower':>9}{'upper':>9}{'open':>9}{'closed':>9}{'effort':>9}  coupling")
+    joint_width = max([len(j) for j in spec.joint_names] + [13]) + 1
+    print(f"{'joint':<{joint_width}}{'lower':>9}{'upper':>9}{'open':>9}{'closed':>9}{'effort':>9}  coupling")
     for k, joint in enumerate(spec.joint_names):
         c = coupled.get(joint)
         link = f"= {c.multiplier:g} * {c.source} + {c.offset:g}" if c else ""
         degs = [math.degrees(v) for v in (spec.lower[k], spec.upper[k], spec.pregrasp[k], spec.closed[k])]
-        print(f"{joint:<14}" + "".join(f"{d:>8.1f}\u00b0" for d in degs) + f"{spec.effort[k]:>9.3g}  {link}")
+        print(f"{joint:<{joint_width}}" + "".join(f"{d:>8.1f}\u00b0" for d in degs) + f"{spec.effort[k]:>9.3g}  {link}")
     kin = hand.kinematics(dtype=torch.float64)
     print(f"geometry links: {len(spec.geometry_links)}; surface points: {kin.num_surface_points}")
     if spec.fingertip_links:
         with torch.no_grad():
             tips = kin.fingertips(torch.tensor(spec.pregrasp)), kin.fingertips(torch.tensor(spec.closed))
-        print(f"{'fingertip':<16}{'open (mm)':>28}{'closed (mm)':>30}")
+        tip_width = max([len(t) for t in spec.fingertip_links] + [15]) + 1
+        print(f"{'fingertip':<{tip_width}}{'open (mm)':>28}{'closed (mm)':>30}")
         for link, a, b in zip(spec.fingertip_links, *tips):
             fmt = lambda p: "({:7.1f} {:7.1f} {:7.1f})".format(*(p * 1000).tolist())  # noqa: E731
-            print(f"{link:<16}{fmt(a):>28}{fmt(b):>30}")
+            print(f"{link:<{tip_width}}{fmt(a):>28}{fmt(b):>30}")
     _print_understanding(hand)
     if args.render:
         from nicag.plotting import render_hand_poses
@@ -69,10 +71,19 @@ def _print_understanding(hand) -> None:
     frames = hand_frames(hand)
     tip_of = {hand.link_fingers[link]: link for link in spec.fingertip_links}
     print(f"fingers: {len(tip_of)} (override: HandSpec fingertip_links)")
-    for finger, joints in frames.fingers.items():
-        if finger is not None:
-            names = ", ".join(spec.joint_names[k] for k in joints)
-            print(f"  {finger:<16}fingertip {tip_of.get(finger, '-'):<16}joints {names}")
+    named = [finger for finger in frames.fingers if finger is not None]
+    # columns as wide as the longest name: published hands name fingers after long joint names
+    width = max([len(f) for f in named] + [15]) + 1
+    tip_width = max([len(tip_of.get(f, "-")) for f in named] + [15]) + 1
+    for finger in named:
+        names = ", ".join(spec.joint_names[k] for k in frames.fingers[finger])
+        print(f"  {finger:<{width}}fingertip {tip_of.get(finger, '-'):<{tip_width}}joints {names}")
+    from nicag.geometry import geometry_mesh, is_closed_by_hull
+
+    hulls = [link for link in spec.geometry_links for g in hand.urdf_info.geometry[link]
+             if g.kind == "mesh" and is_closed_by_hull(geometry_mesh(g))]
+    if hulls:
+        print(f"open meshes, taken as their convex hulls (as MuJoCo collides them): {', '.join(dict.fromkeys(hulls))}")
     palm = [link for link, finger in hand.link_fingers.items() if finger is None]
     print(f"palm frame: {hand.urdf_info.root_link} (the URDF's root link: theta, approach and fingertips are given "
           f"in it); palm links: {', '.join(palm)} (the links of no finger; they follow from fingertip_links)")
