@@ -168,7 +168,8 @@ class HandSpec:
         to the free joint that drives both), every link with collision
         geometry (visual geometry when the URDF has no collision shapes), and as fingertips
         the leaf links that end a finger (`UrdfInfo.fingertip_links`: reached through a
-        movable joint; frames fixed to the palm are not fingers).
+        movable joint; frames fixed to the palm are not fingers). Unless either is given,
+        pregrasp and closed follow the way each joint closes (`nicag.hand_closing`).
         """
         info = read_urdf(path)
         check_field_names(cls, overrides, exclude=("name", "urdf"), error=HandSpecError)
@@ -192,6 +193,14 @@ class HandSpec:
         fields.update(overrides)
         spec = cls(name=name or info.robot_name, urdf=info.path, **fields)
         spec.check_against_urdf(info)
+        if "pregrasp" not in overrides and "closed" not in overrides and spec.geometry_links:
+            from dataclasses import replace
+
+            from nicag.hand_closing import default_open_and_closed
+
+            pregrasp, closed = default_open_and_closed(spec, {j.name: j.type for j in joints})
+            if not (np.allclose(pregrasp, spec.pregrasp) and np.allclose(closed, spec.closed)):
+                spec = replace(spec, pregrasp=pregrasp, closed=closed)
         return spec
 
     def check_against_urdf(self, info: UrdfInfo | None = None) -> None:

@@ -38,6 +38,27 @@ def _skew(axis: np.ndarray) -> np.ndarray:
     return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=float)
 
 
+# a fingertip link's tip: the mean of its geometry's vertices within this of the farthest
+# one from its frame (a box's tip face, not one of its corners)
+TIP_BAND = 0.002
+
+
+def _tip_offsets(hand) -> dict:
+    """{fingertip link with geometry: (3,) float64 point in its frame}: the mean of its
+    geometry's vertices within TIP_BAND of the farthest from the frame origin (the tip of
+    a distal link hinged at its frame)."""
+    from nicag.geometry import link_mesh
+
+    spec, offsets = hand.spec, {}
+    for link in spec.fingertip_links:
+        geometry = hand.urdf_info.geometry.get(link, ()) if link in spec.geometry_links else ()
+        if geometry:
+            vertices = np.asarray(link_mesh(geometry).vertices)
+            reach = np.linalg.norm(vertices, axis=1)
+            offsets[link] = torch.tensor(vertices[reach >= reach.max() - TIP_BAND].mean(0), dtype=torch.float64)
+    return offsets
+
+
 class HandKinematics(nn.Module):
     """Forward kinematics of every URDF link, and posed surface points.
 
@@ -53,6 +74,7 @@ class HandKinematics(nn.Module):
         self.hand_name = spec.name
         self.dof = spec.dof
         self._fingertip_links = spec.fingertip_links
+        self._tip_offset = _tip_offsets(hand)
 
         # Pinocchio joints (1..njoints-1), re-ordered by depth so each level is a slice.
         pin_joints = list(range(1, model.njoints))
@@ -239,7 +261,9 @@ class HandKinematics(nn.Module):
         return self.link_poses_tensor(theta, wrist)
 
     def fingertips(self, grasp, links: tuple[str, ...] | None = None) -> torch.Tensor:
-        """(..., F, 3) positions of fingertip links (the spec's by default)."""
+        """(..., F, 3) positions of fingertip links (the spec's by default): a link's frame
+        origin, or, for a fingertip link that carries geometry (a distal phalanx or a jaw
+        whose frame sits at its joint), the point of that geometry farthest from its frame."""
         links = links or self._fingertip_links
         theta, wrist = (grasp.theta, grasp) if isinstance(grasp, Grasp) else (grasp, None)
         poses = self.link_poses_tensor(theta, wrist)
@@ -247,4 +271,7 @@ class HandKinematics(nn.Module):
         if unknown:
             raise InputError(f"hand {self.hand_name!r} has no link {', '.join(map(repr, unknown))}")
         index = [self._link_index[name] for name in links]
-        return poses[..., index, :3, 3]
+        chosen = poses[..., index, :, :]
+        offset = torch.stack([self._tip_offset.get(name, torch.zeros(3, dtype=torch.float64)) for name in links])
+        offset = offset.to(dtype=chosen.dtype, device=chosen.device)
+        return (chosen[..., :3, :3] @ offset[:, :, None]).squeeze(-1) + chosen[..., :3, 3]

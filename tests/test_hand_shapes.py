@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 import nicag
@@ -186,9 +187,9 @@ def test_a_hand_of_mesh_files(tmp_path, kind):
     assert hand.spec.fingertip_links == ("f1_link3", "f2_link3", "thumb_link3")
     assert hand.link_fingers["palm"] is None and hand.link_fingers["imu"] is None
     assert {hand.link_fingers[tip] for tip in hand.spec.fingertip_links} == {"f1_j1", "f2_j1", "thumb_j1"}
-    # the distal links' frames sit at their bases, so the fingertips are those points
-    np.testing.assert_allclose(hand.approach, expected_approach([Finger(f.name, f.base, f.toward, f.lengths[:2])
-                                                                 for f in THREE], 0.7), atol=1e-9)
+    # the distal links' frames sit at their bases; a fingertip link that carries geometry
+    # ends at the middle of its far face, the finger's whole length out
+    np.testing.assert_allclose(hand.approach, expected_approach(THREE, 0.7), atol=1e-9)
 
 
 def test_an_open_link_mesh_is_taken_as_its_convex_hull(tmp_path):
@@ -237,6 +238,60 @@ def test_a_gripper_with_mimic_joints(tmp_path):
     # a coupled theta sets the followers from the motor
     theta = spec.couple(np.r_[0.4, np.zeros(5)])
     np.testing.assert_allclose(theta, 0.4)
+
+
+def test_fingers_that_curl_with_negative_angles_close_as_far(tmp_path):
+    # the FOUR hand with every flexion axis reversed and its limits [-1, 0]: the same
+    # finger shapes at theta' = -theta, so closing 0.7 of the way from zero is theta' = -0.7
+    # and the approach is the original's at 0.7 (the plain default, -1 + 0.7, would give
+    # the original's at 0.3)
+    path = hand_urdf(tmp_path, "negative", FOUR)
+    text = path.read_text()
+    for f in FOUR:
+        axis = " ".join(map(str, (-f.toward[1], f.toward[0], 0.0)))
+        flipped = " ".join(map(str, (f.toward[1], -f.toward[0], 0.0)))
+        text = text.replace(f'<axis xyz="{axis}"/><limit lower="0" upper="1.0"',
+                            f'<axis xyz="{flipped}"/><limit lower="-1.0" upper="0"')
+    path.write_text(text)
+    hand = nicag.load_hand(path)
+    spec = hand.spec
+    flexion = [spec.index(f"{f.name}_j{k}") for f in FOUR for k in (1, 2, 3)]
+    np.testing.assert_allclose(spec.lower[flexion], -1.0)  # the edit took
+    np.testing.assert_allclose(spec.pregrasp[flexion], 0.0)
+    np.testing.assert_allclose(spec.closed[flexion], -0.7)
+    np.testing.assert_allclose(hand.approach, expected_approach(FOUR, 0.7), atol=1e-9)
+    abduction = [spec.index(f"{f.name}_j0") for f in FOUR]
+    np.testing.assert_allclose(spec.closed[abduction], -0.35 + 0.7 * 0.5)  # zero inside: the plain default
+
+
+def jaw_gripper_urdf(folder, travel=0.04, jaw=(0.02, 0.01, 0.05)) -> "Path":  # noqa: F821
+    """Two box jaws on prismatic joints along -y and +y from the palm's top; at zero their
+    inner faces meet at y = 0, at `travel` they stand 2 * travel apart."""
+    depth, width, length = jaw
+    links, joints = [f'<link name="palm">{_geometry("box", (PALM_SIDE, PALM_SIDE, PALM_TOP), (0, 0, PALM_TOP / 2), folder, "p")}</link>'], []
+    for side, sign in (("left", 1), ("right", -1)):
+        links.append(f'<link name="{side}_jaw">'
+                     + _geometry("box", jaw, (0, sign * width / 2, length / 2), folder, side) + "</link>")
+        joints.append(f'<joint name="{side}_slide" type="prismatic"><parent link="palm"/><child link="{side}_jaw"/>'
+                      f'<origin xyz="0 0 {PALM_TOP}"/><axis xyz="0 {sign} 0"/>'
+                      f'<limit lower="0" upper="{travel}" effort="20" velocity="0.1"/></joint>')
+    path = folder / "jaws.urdf"
+    path.write_text('<robot name="jaws">\n' + "\n".join(links + joints) + "\n</robot>\n")
+    return path
+
+
+def test_a_gripper_whose_jaws_meet_at_zero_opens_at_its_far_limit(tmp_path):
+    hand = nicag.load_hand(jaw_gripper_urdf(tmp_path))
+    spec = hand.spec
+    assert spec.fingertip_links == ("left_jaw", "right_jaw")
+    np.testing.assert_allclose(spec.pregrasp, 0.04)  # open: the far limit
+    np.testing.assert_allclose(spec.closed, 0.04 - 0.7 * 0.04)
+    # the jaws carry their geometry: each tip is the middle of its far face
+    tips = hand.kinematics(dtype=torch.float64).fingertips(torch.tensor(spec.pregrasp)).numpy()
+    np.testing.assert_allclose(tips, [[0, 0.045, PALM_TOP + 0.05], [0, -0.045, PALM_TOP + 0.05]], atol=1e-12)
+    # the largest sphere between them: 4 cm to either inner face, 5 cm to the palm
+    assert open_aperture(hand).diameter == pytest.approx(0.08, abs=0.002)
+    np.testing.assert_allclose(hand.approach, [0, 0, 1], atol=1e-9)
 
 
 def test_mimic_tags_that_form_a_cycle_are_refused(tmp_path):

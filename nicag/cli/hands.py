@@ -38,8 +38,12 @@ def run_show(args) -> int:
     for k, joint in enumerate(spec.joint_names):
         c = coupled.get(joint)
         link = f"= {c.multiplier:g} * {c.source} + {c.offset:g}" if c else ""
-        degs = [math.degrees(v) for v in (spec.lower[k], spec.upper[k], spec.pregrasp[k], spec.closed[k])]
-        print(f"{joint:<{joint_width}}" + "".join(f"{d:>8.1f}\u00b0" for d in degs) + f"{spec.effort[k]:>9.3g}  {link}")
+        values = (spec.lower[k], spec.upper[k], spec.pregrasp[k], spec.closed[k])
+        if hand.urdf_info.joint(joint).type == "prismatic":  # metres, shown in millimetres
+            cells = "".join(f"{v * 1000:>6.1f} mm" for v in values)
+        else:
+            cells = "".join(f"{math.degrees(v):>8.1f}\u00b0" for v in values)
+        print(f"{joint:<{joint_width}}" + cells + f"{spec.effort[k]:>9.3g}  {link}")
     kin = hand.kinematics(dtype=torch.float64)
     print(f"geometry links: {len(spec.geometry_links)}; surface points: {kin.num_surface_points}")
     if spec.fingertip_links:
