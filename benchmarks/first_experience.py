@@ -7,7 +7,8 @@ printed beside the mean-grasp baseline.
 A variant is a '+'-joined list of changes to the quick bench preset's TrainConfig:
 `base` (none), `s<N>` (seed N), `b<N>` (batch size N), `e<N>` (N epochs), `w<N>` (KL
 warm-up over N epochs), `w0` (no warm-up), `kl<X>` (KL weight X throughout),
-`noplateau` (no learning-rate cut), `phys0` (no training terms). Each variant prints
+`noplateau` (no learning-rate cut), `phys0` (no training terms), `wait` (the warm-up's
+clock counts only epochs that left the mean grasp). Each variant prints
 every tenth epoch's val_total (the paper's L with the wrist terms), the baseline, the
 rate and whether the epoch is at the mean grasp, then the first epoch that left it.
 """
@@ -30,7 +31,9 @@ def config_for(variant: str):
         number = change.lstrip("abcdefghijklmnopqrstuvwxyz")
         if change == "base":
             continue
-        if change == "noplateau":
+        if change == "wait":
+            config = dataclasses.replace(config, kl_warmup_waits=True)
+        elif change == "noplateau":
             config = dataclasses.replace(config, plateau_patience=10**6)
         elif change == "phys0":
             config = dataclasses.replace(config, physics=OFF)

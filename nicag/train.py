@@ -44,6 +44,10 @@ class TrainConfig:
     # Why: with one object a batch, a decoder that ignores the code is the easy way down
     # the KL term, and the model then stays at the object's mean grasp (posterior collapse)
     kl_warmup_epochs: int = 0
+    # the warm-up's clock counts only epochs that left the mean grasp: the KL weight holds
+    # at its first step until training leaves it, then rises (a ramp that reached full
+    # weight first sent some trainings back to the mean grasp, benchmarks/README.md)
+    kl_warmup_waits: bool = False
     seed: int = 0
     weights: LossWeights = field(default_factory=LossWeights)
     # the training terms beyond reconstruction (nicag.model.physics); OFF turns them off
@@ -58,6 +62,8 @@ class TrainConfig:
         n = self.kl_warmup_epochs
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise InputError(f"TrainConfig.kl_warmup_epochs must be a non-negative integer, got {n!r}")
+        if not isinstance(self.kl_warmup_waits, bool):
+            raise InputError(f"TrainConfig.kl_warmup_waits must be True or False, got {self.kl_warmup_waits!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -83,14 +89,19 @@ TRAIN_PRESETS = {
 MEAN_GRASP_SHARE = 0.8
 
 
-def training_weights(config: TrainConfig, epoch: int) -> LossWeights:
+def training_weights(config: TrainConfig, epoch: int, history: list[dict] | None = None) -> LossWeights:
     """The loss weights that epoch `epoch` (from 0) trains with: `config.weights`, the KL
-    weight scaled by (epoch + 1) / n during the warm-up, n = `config.kl_warmup_epochs`
-    but at most `config.epochs` (a shortened training still ends at the full weight)."""
+    weight scaled by (k + 1) / n during the warm-up, n = `config.kl_warmup_epochs` but at
+    most `config.epochs` (a shortened training still ends at the full weight), k = `epoch`,
+    or with `config.kl_warmup_waits` the epochs of `history` (this training's records so
+    far) that were not at the mean grasp."""
     n = min(config.kl_warmup_epochs, config.epochs)
-    if n <= 0 or epoch + 1 >= n:
+    k = epoch
+    if config.kl_warmup_waits:
+        k = sum(not record.get("at_mean_grasp", False) for record in (history or [])[:epoch])
+    if n <= 0 or k + 1 >= n:
         return config.weights
-    return replace(config.weights, kl=config.weights.kl * (epoch + 1) / n)
+    return replace(config.weights, kl=config.weights.kl * (k + 1) / n)
 
 
 def at_mean_grasp(record: dict, share: float = MEAN_GRASP_SHARE) -> bool:
@@ -260,7 +271,7 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             if stale >= config.early_stop_patience:
                 break
             hooks.before_epoch(epoch)
-            weights = training_weights(config, epoch)
+            weights = training_weights(config, epoch, history)
             model.train()
             start, totals, seen = time.perf_counter(), {}, 0
             for batch in train.batches(config.batch_size, generator):

@@ -33,6 +33,19 @@ def test_kl_warmup_weights_worked_by_hand():
     assert [training_weights(short, e).kl for e in range(3)] == pytest.approx([0.2, 0.4, 0.6])
 
 
+def test_a_waiting_warmup_counts_only_epochs_that_left_the_mean_grasp():
+    config = TrainConfig(weights=LossWeights(kl=0.6), kl_warmup_epochs=4, kl_warmup_waits=True)
+    history = [{"at_mean_grasp": at} for at in (True, True, False, True, False, False, False)]
+    # epochs 0-2 have 0 left epochs before them, epoch 3 one, 4 one, 5 two, 6 three, 7 four
+    expected = [0.15, 0.15, 0.15, 0.3, 0.3, 0.45, 0.6, 0.6]
+    assert [training_weights(config, e, history).kl for e in range(8)] == pytest.approx(expected)
+    # without waiting, the same history changes nothing: the epoch index is the clock
+    plain = TrainConfig(weights=LossWeights(kl=0.6), kl_warmup_epochs=4)
+    assert [training_weights(plain, e, history).kl for e in range(4)] == pytest.approx([0.15, 0.3, 0.45, 0.6])
+    with pytest.raises(InputError, match="kl_warmup_waits must be True or False"):
+        TrainConfig(kl_warmup_waits=1)
+
+
 @pytest.mark.parametrize("bad", [-1, 2.5, True, "10"])
 def test_a_bad_warmup_is_refused_naming_it(bad):
     with pytest.raises(InputError, match="kl_warmup_epochs must be a non-negative integer"):
