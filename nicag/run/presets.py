@@ -59,10 +59,13 @@ RUN_PRESETS = {
     # and 0% on unseen objects. 100 grasps (60 to train on) learn in 200 epochs, with the
     # patiences scaled alike, in about the same time: own 13% / 25%, refined 52% / 82% with
     # seed 0, 13% / 22% and 38% / 52% with seed 1 (benchmarks/README.md, "The main job"); an
-    # epoch at the mean grasp never counts
-    # toward the early stop
+    # epoch at the mean grasp never counts toward the early stop. The KL weight warms up
+    # over 100 epochs, its clock waiting while training is at the mean grasp: without it a
+    # public gripper's model collapsed in 3 of 6 experiences (own grasps 22% / 0%, with it
+    # 43% / 33%) and the DLR/HIT hand's own grasps held 10% unseen (with it 83%)
     "quick": RunPreset("quick", objects=3, unseen=2, grasps=100, min_grasps=50, points=256,
-                       train=TrainConfig(epochs=200, batch_size=16, plateau_patience=57, early_stop_patience=80),
+                       train=TrainConfig(epochs=200, batch_size=16, plateau_patience=57, early_stop_patience=80,
+                                         kl_warmup_epochs=100, kl_warmup_waits=True),
                        buffer=48, threshold=0.5,
                        optimize=OptimizeConfig(batch_size=64, max_attempts=512, give_up_after=64)),
     # for tests and trials: two objects, a few grasps, a few epochs
