@@ -62,7 +62,8 @@ RUN_PRESETS = {
     # epoch at the mean grasp never counts toward the early stop. The KL weight warms up
     # over 100 epochs, its clock waiting while training is at the mean grasp: without it a
     # public gripper's model collapsed in 3 of 6 experiences (own grasps 22% / 0%, with it
-    # 43% / 33%) and the DLR/HIT hand's own grasps held 10% unseen (with it 83%)
+    # 43% / 33%) and the DLR/HIT hand's own grasps held 20% unseen (with it 82%; refined
+    # 98% and 88%, L 6.39 and 8.22)
     "quick": RunPreset("quick", objects=3, unseen=2, grasps=100, min_grasps=50, points=256,
                        train=TrainConfig(epochs=200, batch_size=16, plateau_patience=57, early_stop_patience=80,
                                          kl_warmup_epochs=100, kl_warmup_waits=True),
