@@ -198,7 +198,8 @@ class HandSpec:
 
             from nicag.hand_closing import default_open_and_closed
 
-            pregrasp, closed = default_open_and_closed(spec, {j.name: j.type for j in joints})
+            pregrasp, closed = default_open_and_closed(spec, {j.name: j.type for j in joints},
+                                                       _fingertip_positions(spec))
             if not (np.allclose(pregrasp, spec.pregrasp) and np.allclose(closed, spec.closed)):
                 spec = replace(spec, pregrasp=pregrasp, closed=closed)
         return spec
@@ -441,6 +442,21 @@ class Hand:
             raise InputError(f"a hand mesh is made for one grasp, got a batch of shape {tuple(grasp.batch_shape)}")
         self.check_theta(grasp.theta, "grasp theta")
         return grasp[0] if grasp.batch_shape else grasp
+
+
+def _fingertip_positions(spec: HandSpec):
+    """theta -> (F, 3) fingertip positions of `spec`'s hand, its kinematics built on first use."""
+    kinematics = []
+
+    def positions(theta) -> np.ndarray:
+        import torch
+
+        if not kinematics:
+            kinematics.append(Hand(spec).kinematics(dtype=torch.float64))
+        with torch.no_grad():
+            return kinematics[0].fingertips(torch.as_tensor(np.asarray(theta, dtype=np.float64))).numpy()
+
+    return positions
 
 
 def _mimic_couplings(info: UrdfInfo, joints) -> list:

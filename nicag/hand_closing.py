@@ -30,14 +30,18 @@ def spread(tips: np.ndarray) -> float:
     return float(np.linalg.norm(tips - tips.mean(0), axis=1).mean())
 
 
-def default_open_and_closed(spec, joint_types: dict) -> tuple[np.ndarray, np.ndarray]:
+def default_open_and_closed(spec, joint_types: dict, fingertips=None) -> tuple[np.ndarray, np.ndarray]:
     """(pregrasp, closed) for a HandSpec built with the plain defaults (module doc);
-    joint_types: {joint name: "revolute" | "prismatic" | ...} from its URDF."""
+    joint_types: {joint name: "revolute" | "prismatic" | ...} from its URDF; fingertips:
+    theta (dof,) -> (F, 3) fingertip positions, needed only for prismatic joints."""
     lower = np.where(np.isfinite(spec.lower), spec.lower, 0.0)
     upper = np.where(np.isfinite(spec.upper), spec.upper, lower)
     pregrasp, closed = spec.pregrasp.copy(), spec.closed.copy()
     zero = np.clip(0.0, lower, upper)
-    spread_at = _spread_probe(spec) if len(spec.fingertip_links) >= 2 else None
+    spread_at = None
+    if fingertips is not None and len(spec.fingertip_links) >= 2:
+        def spread_at(theta) -> float:
+            return spread(np.asarray(fingertips(spec.couple(theta))))
     for name in spec.free_joints:
         k = spec.index(name)
         span = upper[k] - lower[k]
@@ -56,18 +60,3 @@ def default_open_and_closed(spec, joint_types: dict) -> tuple[np.ndarray, np.nda
         elif at_upper:
             pregrasp[k], closed[k] = zero[k], zero[k] - CLOSED_SHARE * span
     return spec.couple(pregrasp), spec.couple(closed)
-
-
-def _spread_probe(spec):
-    """theta -> the fingertips' spread, through the hand's kinematics."""
-    import torch
-
-    from nicag.hand import Hand
-
-    kin = Hand(spec).kinematics(dtype=torch.float64)
-
-    def spread_at(theta) -> float:
-        with torch.no_grad():
-            return spread(kin.fingertips(torch.tensor(spec.couple(theta))).numpy())
-
-    return spread_at
