@@ -57,9 +57,7 @@ def geometry_mesh(geometry: Geometry):
     elif geometry.kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=geometry.size[0])
     elif geometry.kind == "mesh":
-        loaded = _load_mesh_file(geometry.mesh_path)
-        mesh = loaded.copy()
-        mesh.metadata.update(loaded.metadata)
+        mesh = _load_mesh_file(geometry.mesh_path).copy()  # the copy keeps the metadata
         mesh.apply_scale(geometry.scale)
     else:  # read_urdf only produces the kinds above
         raise URDFError(f"unsupported geometry kind {geometry.kind!r}")

@@ -263,7 +263,7 @@ class HandKinematics(nn.Module):
     def fingertips(self, grasp, links: tuple[str, ...] | None = None) -> torch.Tensor:
         """(..., F, 3) positions of fingertip links (the spec's by default): a link's frame
         origin, or, for a fingertip link that carries geometry (a distal phalanx or a jaw
-        whose frame sits at its joint), the point of that geometry farthest from its frame."""
+        whose frame sits at its joint), the middle of that geometry's far end (`_tip_offsets`)."""
         links = links or self._fingertip_links
         theta, wrist = (grasp.theta, grasp) if isinstance(grasp, Grasp) else (grasp, None)
         poses = self.link_poses_tensor(theta, wrist)

@@ -24,8 +24,8 @@ class HandBody:
 
     `self_overlap` gives the same sum as `terms.self_overlap` over those pairs, but only
     measures the spheres of two clusters (runs of spheres along a link) whose bounding
-    spheres meet: a hand of mesh links
-    (400 finger spheres) otherwise compares 80,000 pairs per pose and step.
+    spheres meet: a hand of mesh links (400 finger spheres) otherwise compares 80,000
+    pairs per pose and step.
     """
 
     def __init__(self, spheres, dtype=torch.float32):
@@ -44,9 +44,9 @@ class HandBody:
         self.pair = torch.triu(finger[:, None] != finger[None], 1).to(dtype)
         self.pair_reach = radius[:, None] + radius[None]
         self.fingers = int(self.pad_finger.max()) + 1 if len(self.pad_finger) else 0
-        self._cluster_pairs(spheres, finger, radius)
+        self._cluster_pairs(finger, radius)
 
-    def _cluster_pairs(self, spheres, finger, radius) -> None:
+    def _cluster_pairs(self, finger, radius) -> None:
         """Bounding spheres of clusters of finger spheres (runs of at most `CLUSTER_SIZE`
         along each link's long axis), the cluster pairs of different fingers, and per
         cluster pair its sphere pairs (positions in finger_spheres, packed with offsets)."""
