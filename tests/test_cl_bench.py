@@ -137,8 +137,34 @@ def test_simulated_cells_give_the_same_verdicts_in_worker_processes(stream_data,
                               data_dir=stream_data, workers=2)
     assert [r["simulation"] for r in serial] == [r["simulation"] for r in parallel]
     for result in parallel:
-        assert len(result["simulation"]["per_object"]) == 3 + 1  # the stream's objects and one unseen one
+        # the stream's 3 objects and one unseen one, each judged as generated and refined
+        assert [p["split"] for p in result["simulation"]["per_object"]] == (
+            ["seen", "seen_refined"] * 3 + ["unseen", "unseen_refined"])
+        assert {"seen", "unseen", "seen_refined", "unseen_refined"} <= set(result["simulation"])
+        assert result["simulation"]["seen_refined"]["grasps"] == 3 * 2
         stored = json.loads((tmp_path / "parallel" / "cells" / result["key"] / "result.json").read_text())
         assert stored["simulation"] == result["simulation"]
     again = simulate_cells(dataset, tmp_path / "parallel", parallel, unseen=1, n=2, progress=False)
     assert again == parallel  # nothing left to simulate
+
+
+def test_a_cell_simulated_before_refinement_gains_only_the_refined_parts(stream_data, tmp_path):
+    from nicag.cl.simulate import simulate_cells
+    from nicag.data.storage import open_dataset
+    from nicag.io import write_text_atomic
+
+    out = tmp_path / "bench"
+    cells = run_bench(stream_data, out, methods=["finetune"], buffers=[8], epochs=1, progress=False)["cells"]
+    dataset = open_dataset(stream_data)
+    full = simulate_cells(dataset, out, cells, unseen=1, n=2, progress=False)[0]["simulation"]
+    older = {"seen": full["seen"], "unseen": full["unseen"],
+             "per_object": [p for p in full["per_object"] if not p["split"].endswith("refined")]}
+    older["seen"] = dict(older["seen"], success_rate=-1.0)  # a marker: kept, not simulated again
+    folder = out / "cells" / cells[0]["key"]
+    result = json.loads((folder / "result.json").read_text())
+    write_text_atomic(folder / "result.json", json.dumps(dict(result, simulation=older)))
+    again = simulate_cells(dataset, out, [json.loads((folder / "result.json").read_text())], unseen=1, n=2,
+                           progress=False)[0]["simulation"]
+    assert again["seen"]["success_rate"] == -1.0
+    assert again["seen_refined"] == full["seen_refined"] and again["unseen_refined"] == full["unseen_refined"]
+    assert len(again["per_object"]) == len(full["per_object"])

@@ -272,6 +272,26 @@ def test_table45_only_with_simulation(results, tmp_path):
     with open(tmp_path / "table45.csv", newline="") as f:
         back = list(csv.DictReader(f))
     assert float(back[1]["seen_success_mean"]) == er["seen_success_mean"]
+    assert er["seen_refined_success_mean"] is None and "n/a" in text  # simulated before refined grasps were judged
+
+
+def test_table45_refined_beside_own(results):
+    def with_refined(rate, refined):
+        parts = simulation(rate)
+        parts.update({f"{k}_refined": {**v, "success_rate": refined} for k, v in list(parts.items())})
+        return parts
+
+    cells = [make_result("er", 48, 2, simulation=with_refined(0.2, 0.9)),
+             make_result("er", 48, 3, simulation=with_refined(0.4, 0.5)),
+             make_result("ni-wl-rm-kd", 48, 2, simulation=simulation(0.3))]  # an older cell: own grasps only
+    rows = {r["method"]: r for r in report.table45(cells)}
+    assert rows["er"]["seen_success_mean"] == pytest.approx(0.3)
+    assert rows["er"]["seen_refined_success_mean"] == pytest.approx(0.7)
+    assert rows["er"]["seen_refined_success_half"] == pytest.approx(t_half([0.9, 0.5]))
+    assert rows["er"]["unseen_refined_paper_mean"] == pytest.approx(0.5)  # (0.2 + 0.2 + 0.4 + 0.2) / 2, kept from own
+    assert rows["ni-wl-rm-kd"]["seen_refined_success_mean"] is None
+    text = report._table45_markdown(cells, list(rows.values()))
+    assert "seen refined SR" in text and f"70.0 ± {100 * t_half([0.9, 0.5]):.1f}%" in text
 
 
 def test_write_report(results, tmp_path):

@@ -49,10 +49,12 @@ BENCH_PRESETS = {
     # 16 per object (the paper's 1K and 5K are 3.6 and 18 per object of 278). A model
     # trained from scratch on one object's 60 grasps stays at its mean grasp through 150
     # epochs with the KL weight full from the start (3 of 3 seeds on sphere_01); warming the
-    # KL weight up over 100 epochs it leaves by epoch 80-110 in 3 of 3 (docs/continual.md).
+    # KL weight up over 100 epochs it leaves by epoch 80-110 in 3 of 3 (docs/continual.md);
+    # with the warm-up's clock waiting at the mean grasp, seed 1 leaves at epoch 75 instead
+    # of 112 and ends at val L 37 instead of 90 (benchmarks/first_experience.py s1 s1+wait).
     # 256-point clouds make each step about a third as costly as 1024 do
     "quick": BenchPreset(train=TrainConfig(epochs=150, batch_size=32, plateau_patience=30, early_stop_patience=60,
-                                           kl_warmup_epochs=100),
+                                           kl_warmup_epochs=100, kl_warmup_waits=True),
                          points=256),
     # the paper: 150 epochs, batch 512, buffers of 1K, 5K and 10K
     "paper": BenchPreset(buffers=PAPER_BUFFERS, seeds=(0, 1, 2), orders=(0, 1), train=TrainConfig(), model="paper",

@@ -9,7 +9,8 @@ the bench folder:
 - `table3.md` / `.csv`: the final model's loss on all test and all training data, without
   and with rotation (Table 3);
 - `table45.md` / `.csv`, only where cells were simulated: success rate (headline and the
-  paper reading), penetration depth and volume on seen and unseen objects (Tables 4-5);
+  paper reading), penetration depth and volume on seen and unseen objects, and the success
+  rates of the same grasps refined (Tables 4-5);
 - `wall_time.csv`: mean training seconds per (method, buffer);
 - `loss_matrices.json` / `.csv`: every cell's loss matrices R[i][j];
 - `average_loss.png`, `average_loss_rotated.png`, `forgetting.png`,
@@ -29,6 +30,8 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
+
+from nicag.cl.simulate import PARTS as SIMULATION_PARTS
 
 DISPLAY_NAMES = {
     "finetune": "Fine-tune", "offline": "IID-Offline", "ewc": "EWC", "si": "SI", "er": "ER", "er-rm": "ER-RM",
@@ -153,12 +156,14 @@ def table45(results: Iterable[dict]) -> list[dict]:
     """Per (method, buffer), over the simulated runs only: on seen and unseen objects the
     headline success rate, the paper reading's, penetration depth (cm) and volume (cm3)
     (keys seen_success_mean, seen_success_half, seen_paper_..., seen_depth_...,
-    seen_volume_..., unseen_...). [] when no cell was simulated."""
+    seen_volume_..., unseen_...), and the same for the refined grasps (seen_refined_...,
+    unseen_refined_...; None for cells simulated before those were). [] when no cell was
+    simulated."""
     rows = []
     simulated = [r for r in results if r.get("simulation")]
     for (method, buffer), runs in group_cells(simulated).items():
         row = _base_row(method, buffer, runs)
-        for part in ("seen", "unseen"):
+        for part in SIMULATION_PARTS:
             for short, name in TABLE45_FIELDS:
                 _put(row, f"{part}_{short}", [(r["simulation"].get(part) or {}).get(name) for r in runs])
         rows.append(row)
@@ -275,10 +280,15 @@ def _table45_markdown(results, rows) -> str:
                     _interval_column(f"{part} SR (paper reading)", f"{part}_paper", 1, True),
                     _interval_column(f"{part} depth (cm)", f"{part}_depth"),
                     _interval_column(f"{part} volume (cm³)", f"{part}_volume")]
+    for part in ("seen", "unseen"):
+        columns += [_interval_column(f"{part} refined SR", f"{part}_refined_success", 1, True),
+                    _interval_column(f"{part} refined SR (paper reading)", f"{part}_refined_paper", 1, True)]
     simulated = [r for r in results if r.get("simulation")]
     return ("# Tables 4-5: grasps of the final model in simulation, seen and unseen objects\n\n"
             "SR: success rate of the headline test; SR (paper reading): the same grasps under the "
-            "paper's words read literally (lenient). Penetration depth and volume: lower is better.\n\n"
+            "paper's words read literally (lenient). Penetration depth and volume: lower is better. "
+            "Refined: the same grasps after `nicag.refine.refine_grasps` (the model's own grasps "
+            "stay the first columns).\n\n"
             + _runs_line(simulated, rows) + "\n" + markdown(rows, columns))
 
 

@@ -1,6 +1,7 @@
 """`nicag bench --simulate`: each final model's generated grasps judged in simulation,
 on the stream's (seen) objects and on unseen adversarial ones, shaped like the paper's
-Tables 4 and 5. The headline success test decides; the paper's literal reading is
+Tables 4 and 5: the model's own grasps and, beside them, the same grasps after
+`nicag.refine`. The headline success test decides; the paper's literal reading is
 reported beside it (nicag.evaluate)."""
 
 from __future__ import annotations
@@ -17,31 +18,53 @@ def unseen_objects(count: int):
     return list(load_object_set("adversarial", n=int(count), seed=UNSEEN_SEED)) if count else []
 
 
-def simulate_model(model, objects_seen, objects_unseen, n: int, seed: int = 0) -> dict:
-    """{"seen": summary, "unseen": summary, "per_object": [...]} for one model."""
+# every split of a cell's simulation: the model's own grasps and the same grasps after
+# nicag.refine (reported beside them, never instead)
+PARTS = ("seen", "unseen", "seen_refined", "unseen_refined")
+
+
+def simulate_model(model, objects_seen, objects_unseen, n: int, seed: int = 0, parts=PARTS) -> dict:
+    """{part: summary for each of `parts`, "per_object": [...]} for one model: on each
+    object `n` generated grasps judged as they are ("seen", "unseen") and after
+    `refine_grasps` ("seen_refined", "unseen_refined")."""
     from nicag.evaluate import evaluate_grasps, summarize
     from nicag.model.generate import generate_grasps
+    from nicag.refine import refine_grasps
 
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        raise ValueError(f"unknown simulation parts {unknown}; parts: {', '.join(PARTS)}")
     hand = model.hand
     out = {"per_object": []}
     for split, objects in (("seen", objects_seen), ("unseen", objects_unseen)):
-        qualities = []
-        for obj in objects:
-            grasps = generate_grasps(model, obj, n=n, seed=seed)
-            quality = evaluate_grasps(hand, obj, grasps)
-            qualities.append(quality)
-            out["per_object"].append({"split": split, **quality.to_dict()})
-        out[split] = summarize(qualities)
+        wanted = [part for part in (split, f"{split}_refined") if part in parts]
+        qualities = {part: [] for part in wanted}
+        for k, obj in enumerate(objects if wanted else ()):
+            own = generate_grasps(model, obj, n=n, seed=seed)
+            for part in wanted:
+                grasps = own if part == split else refine_grasps(hand, obj, own, seed=seed + k)
+                quality = evaluate_grasps(hand, obj, grasps)
+                qualities[part].append(quality)
+                out["per_object"].append({"split": part, **quality.to_dict()})
+        for part in wanted:
+            out[part] = summarize(qualities[part])
     return out
+
+
+def missing_parts(result: dict) -> tuple:
+    """The parts of PARTS that a cell's result has not simulated yet."""
+    done = result.get("simulation") or {}
+    return tuple(part for part in PARTS if part not in done)
 
 
 def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int, progress: bool, data_dir=None,
                    workers: int = 1, execution=None) -> list[dict]:
-    """Add "simulation" to every cell result that lacks it (kept in the cell's folder).
-    With `data_dir` and workers > 1 (or Ray), one task per cell on the execution backend."""
+    """Add to every cell result the parts of "simulation" it lacks (kept in the cell's
+    folder; a cell simulated before refined grasps were judged gains only those). With
+    `data_dir` and workers > 1 (or Ray), one task per cell on the execution backend."""
     from tqdm.auto import tqdm
 
-    todo = [r for r in results if "simulation" not in r]
+    todo = [r for r in results if missing_parts(r)]
     if not todo:
         return results
     bar = tqdm(total=len(todo), desc="simulate", unit="model", disable=not progress, dynamic_ncols=True)
@@ -63,13 +86,17 @@ def simulate_cells(dataset, out: Path, results: list[dict], unseen: int, n: int,
 
 
 def _simulate_cell(seen, others, folder: Path, result: dict, n: int) -> None:
-    """Simulate the cell's final model; its result.json gains "simulation" (`result` is not changed)."""
+    """Simulate the parts the cell's final model lacks; its result.json gains them under
+    "simulation" (`result` is not changed)."""
     from nicag.io import write_text_atomic
     from nicag.model import load_checkpoint
 
     model = load_checkpoint(folder / "model.pt")
-    result = dict(result, simulation=simulate_model(model, seen, others, n, seed=result["cell"]["seed"]))
-    write_text_atomic(folder / "result.json", json.dumps(result, indent=1))
+    done = dict(result.get("simulation") or {})
+    added = simulate_model(model, seen, others, n, seed=result["cell"]["seed"], parts=missing_parts(result))
+    done["per_object"] = done.get("per_object", []) + added.pop("per_object")
+    done.update(added)
+    write_text_atomic(folder / "result.json", json.dumps(dict(result, simulation=done), indent=1))
 
 
 def _simulate_task(data_dir: str, out: str, key: str, unseen: int, n: int) -> str:
