@@ -92,3 +92,15 @@ def test_run_reads_mesh_units(tmp_path, millimetre_folder, capsys):
     for given in (mesh, str(millimetre_folder)):
         setup = prepare(objects=given, unseen="none", preset="tiny", workers=1, mesh_params={"units": "mm"})
         np.testing.assert_allclose(setup.objects[0].extents, (0.06, 0.05, 0.08))
+
+
+def test_python_dash_m_nicag_is_the_console_script(tmp_path):
+    import subprocess
+    import sys
+
+    listed = subprocess.run([sys.executable, "-m", "nicag", "hands", "list"], capture_output=True, text=True,
+                            timeout=120)
+    assert listed.returncode == 0 and "dlr_hit2" in listed.stdout
+    wrong = subprocess.run([sys.executable, "-m", "nicag", "hands", "show", "no_such_hand"], capture_output=True,
+                           text=True, timeout=120)
+    assert wrong.returncode == 1 and "no_such_hand" in wrong.stderr and "Traceback" not in wrong.stderr
