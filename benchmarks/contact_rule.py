@@ -28,8 +28,9 @@ RULES = (("every pad within 5 mm (shipped)", "all", 0.005), ("opposing and one o
          ("no pad rule", "none", 0.0))
 
 
-def judge_batch(hand, obj, batch: int, seed: int = 1) -> np.ndarray:
-    """(batch, 5): opposing pad distance, nearest other, farthest chosen, field depth, held (0/1)."""
+def judge_batch(hand, obj, batch: int, seed: int = 1, overrides: dict | None = None) -> np.ndarray:
+    """(batch, 5): opposing pad distance, nearest other, farthest chosen, field depth, held
+    (0/1); overrides: OptimizeConfig fields changed from the quick preset's."""
     from nicag.contact import ContactEvaluator
     from nicag.data.make import PRESETS
     from nicag.data.optimize import GraspOptimizer
@@ -38,7 +39,7 @@ def judge_batch(hand, obj, batch: int, seed: int = 1) -> np.ndarray:
     from nicag.rotations import matrix_to_quat, rot6d_to_matrix
     from nicag.sim import GraspSimulator
 
-    config = PRESETS["quick"].optimize
+    config = PRESETS["quick"].optimize.replace(**(overrides or {}))
     optimizer, spec = GraspOptimizer(hand, config), hand.spec
     energy = optimizer.energy(obj)
     contact = ContactEvaluator(hand, obj, pitch=config.penetration_pitch)

@@ -132,14 +132,16 @@ def compare_markdown(rows: list[dict], baseline: dict, header: str) -> str:
 
 
 def _overrides(pairs: list[str]) -> dict:
-    """{field: value} from KEY=VALUE strings (numbers as numbers)."""
+    """{field: value} from KEY=VALUE strings (numbers as numbers, anything else as text)."""
     out = {}
     for pair in pairs:
         key, _, value = pair.partition("=")
-        try:
-            out[key] = int(value)
-        except ValueError:
-            out[key] = float(value)
+        for kind in (int, float, str):
+            try:
+                out[key] = kind(value)
+                break
+            except ValueError:
+                continue
     return out
 
 

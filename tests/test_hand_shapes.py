@@ -380,3 +380,70 @@ def test_a_hand_of_many_shapes_gets_fewer_spheres_per_shape(four, monkeypatch):
     # every shape keeps a sphere, and the pads do not change
     assert set(fewer.sphere_link) == set(full.sphere_link)
     assert np.array_equal(fewer.pad_point, full.pad_point)
+
+
+def _slanted_bar(tmp_path):
+    """A 6 x 1.2 x 1 cm bar turned 35 degrees about z, as an STL mesh, and a function that
+    says, in the bar's own frame, whether points lie inside it (exact, by its half extents)."""
+    half = np.array([0.03, 0.006, 0.005])
+    turn = trimesh.transformations.rotation_matrix(math.radians(35), (0, 0, 1))
+    bar = trimesh.creation.box(extents=2 * half)
+    bar.apply_transform(turn)
+    path = tmp_path / "slanted_bar.stl"
+    bar.export(path)
+
+    def depth_inside(points):  # distance from each point to the nearest face, negative outside
+        local = (points - turn[:3, 3]) @ turn[:3, :3]
+        return (half - np.abs(local)).min(-1)
+
+    return path, half, depth_inside
+
+
+def test_a_slanted_mesh_link_is_covered_by_spheres_inside_it(tmp_path):
+    # its bounding box in the link frame is 5.6 x 2.7 x 1 cm: a box-grid cover takes spheres
+    # of half the box's thinnest extent spread over the whole box, far outside the bar
+    from nicag.energy.hand_spheres import _cover
+    from nicag.urdf import Geometry
+
+    path, half, depth_inside = _slanted_bar(tmp_path)
+    origin = np.eye(4)
+    origin[:3, 3] = (0.01, 0.0, 0.02)
+    geometry = Geometry("mesh", origin, mesh_path=path)
+    inside = _cover(geometry)
+    centres = np.array([c for c, _ in inside]) - origin[:3, 3]
+    radius = np.array([r for _, r in inside])
+    # every sphere lies within the bar: its centre at least its radius from every face
+    assert (depth_inside(centres) >= radius - 1e-4).all()
+    # and the spheres cover the bar's surface: half its points within 1 mm of a sphere (a
+    # fifth of the half-thickness, the cover's tolerance), 90% within 2 mm
+    rng = np.random.default_rng(3)
+    local = rng.uniform(-half, half, (4000, 3))
+    axis = rng.integers(0, 3, 4000)
+    local[np.arange(4000), axis] = np.sign(rng.uniform(-1, 1, 4000)) * half[axis]  # onto a face
+    turn = trimesh.transformations.rotation_matrix(math.radians(35), (0, 0, 1))[:3, :3]
+    surface = local @ turn.T
+    gap = (np.linalg.norm(surface[:, None] - centres[None], axis=-1) - radius[None]).min(1)
+    assert np.quantile(gap, 0.5) <= 0.001 and np.quantile(gap, 0.9) <= 0.002
+    # the box grid, kept as the "box" cover, reaches 5 mm and more beyond the bar
+    boxed = _cover(geometry, mesh_cover="box")
+    box_centres = np.array([c for c, _ in boxed]) - origin[:3, 3]
+    box_radius = np.array([r for _, r in boxed])
+    assert (box_radius - depth_inside(box_centres)).max() > 0.005
+    # an axis-aligned block fits its box grid: a mesh of it keeps the box's own cover
+    block = tmp_path / "block.stl"
+    trimesh.creation.box(extents=(0.02, 0.012, 0.01)).export(block)
+    as_mesh = _cover(Geometry("mesh", np.eye(4), mesh_path=block))
+    as_box = _cover(Geometry("box", np.eye(4), (0.02, 0.012, 0.01)))
+    assert len(as_mesh) == len(as_box) and np.allclose([c for c, _ in as_mesh], [c for c, _ in as_box], atol=1e-9)
+
+
+def test_an_unknown_mesh_cover_is_refused(four):
+    from nicag.data.hand_frames import hand_frames
+    from nicag.data.optimize import OptimizeConfig
+    from nicag.energy.hand_spheres import hand_spheres
+    from nicag.errors import InputError
+
+    with pytest.raises(InputError, match="'hull'"):
+        hand_spheres(four, hand_frames(four), mesh_cover="hull")
+    with pytest.raises(InputError, match="mesh_cover"):
+        OptimizeConfig(mesh_cover="hull")

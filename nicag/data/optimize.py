@@ -71,6 +71,7 @@ class OptimizeConfig(SynthesizerConfig):
     steps: int = 300  # annealing steps per batch
     contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more; the default is capped at the hand's)
     pad_links: int = 2  # last links of each finger that carry a pad
+    mesh_cover: str = "inside"  # mesh links' spheres: "inside" the mesh, or "box" (a grid in its bounding box)
     # initialization
     aim_spread: float = 0.1  # std of the aim point, as a fraction of the object's extents
     direction_draws: int = 8  # hand orientations drawn per pose; the first the open hand spans is kept
@@ -129,6 +130,10 @@ class OptimizeConfig(SynthesizerConfig):
             if value < 0 or (name in _POSITIVE and value == 0):
                 raise InputError(f"OptimizeConfig.{name} must be {'positive' if name in _POSITIVE else 'non-negative'}"
                                  f", got {value!r}")
+        from nicag.energy.hand_spheres import MESH_COVERS
+
+        if self.mesh_cover not in MESH_COVERS:
+            raise InputError(f"OptimizeConfig.mesh_cover must be one of {', '.join(MESH_COVERS)}, got {self.mesh_cover!r}")
         for name in ("local_fraction", "centred_share"):
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"OptimizeConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
@@ -175,7 +180,7 @@ class GraspOptimizer(Synthesizer):
 
         super().__init__(hand, config)
         config = self.config
-        self.spheres = hand_spheres(self.hand, self.frames, config.pad_links)
+        self.spheres = hand_spheres(self.hand, self.frames, config.pad_links, config.mesh_cover)
         others = np.flatnonzero(self.spheres.pad_finger != self.spheres.opposing)
         if not len(others):
             raise InputError(f"hand {self.hand.spec.name!r} has no contact pads outside its opposing finger: "
