@@ -9,8 +9,10 @@ over the folder's seeds and orders) beside the paper's figures at its smallest b
 1. NI-WL-RM-KD's mAL is below ER's and ER-RM's at the smallest buffer;
 2. its forgetting is far below Fine-tune's, EWC's and SI's (the paper: 87-91% less);
 3. it stays close to IID-Offline (the goal here: mAL within 10%; the paper: 43% above).
-Also both rankings of the methods by mAL. Losses are in nicag's units, not the paper's:
-compare orderings and ratios, never the raw numbers.
+Also both rankings of the methods by mAL. Losses are in the paper's units (nicag.losses:
+DVGG's vertex, joint and KL terms, lengths in decimetres), so the figures can be read
+against the paper's; the data, the model's size and the stream differ, so orderings and
+ratios are the claims, not the raw numbers.
 """
 
 from __future__ import annotations
