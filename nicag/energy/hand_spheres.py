@@ -6,12 +6,12 @@ registered hand works:
 - pads: one point per finger link on its inner (palmar) side, the side that leads when
   the finger closes; the optimizer pulls a few of them onto the object;
 - spheres: every link's collision geometry covered by spheres (a sphere is itself, a
-  cylinder a row of spheres of its radius, a box, or a mesh, a grid of spheres of half its
+  cylinder a row of spheres of its radius, a box or a mesh a grid of spheres of half its
   thinnest extent, inside its box, except a closed mesh that such a grid overreaches:
-  spheres inside it chosen to cover its surface (`_mesh_cover`); spaced half a radius, so the cover's surface lies
-  within a tenth of a radius of the true one, or wider where that would take more than
-  `MAX_SPHERES_PER_SHAPE` spheres, or `MAX_SPHERES_PER_HAND` for the hand), for the
-  object-inside-hand and finger-finger terms;
+  spheres inside it chosen to cover its surface, `_mesh_cover`; spaced half a radius, so
+  the cover's surface lies within a tenth of a radius of the true one, or wider where
+  that would take more than `MAX_SPHERES_PER_SHAPE` spheres, or `MAX_SPHERES_PER_HAND`
+  for the hand), for the object-inside-hand and finger-finger terms;
 - the opposing finger: the one whose pads close against the mean of the others (the thumb).
 """
 
@@ -118,7 +118,7 @@ def _cover(geometry, cap: int | None = None, mesh_cover: str = "inside") -> list
     cap = cap or MAX_SPHERES_PER_SHAPE
     origin = np.asarray(geometry.origin, dtype=np.float64)
     if geometry.kind == "mesh" and mesh_cover == "inside":
-        return _mesh_cover(geometry, cap, _cover(geometry, cap, "box"))
+        return _mesh_cover(geometry, cap)
     if geometry.kind == "sphere":
         local = [(np.zeros(3), float(geometry.size[0]))]
     elif geometry.kind == "cylinder":  # along the geometry's z
@@ -162,6 +162,7 @@ def _link_depths(hand) -> dict:
 
 # a mesh link's spheres: candidate centres on a grid of this share of its thinnest extent
 MESH_GRID_SHARE = 0.2
+MESH_GRID_POINTS = 20000  # candidate centres at most (the grid is spaced wider beyond)
 MESH_SURFACE_SAMPLES = 400  # surface points the cover is judged on
 MESH_COVER_TOLERANCE = 0.2  # a surface point is covered within this share of the thinnest half-extent
 MESH_COVERED_SHARE = 0.97  # spheres are added until this share of the surface points is covered
@@ -169,10 +170,10 @@ MESH_BOX_REACH = 0.001  # a box-grid cover reaching at most this far beyond its 
 _MESH_COVERS: dict = {}
 
 
-def _mesh_cover(geometry, cap: int, boxed: list) -> list[tuple[np.ndarray, float]]:
-    """A closed mesh's spheres, in the link frame: `boxed` (its box-grid cover) where no
-    sphere of it reaches more than MESH_BOX_REACH beyond the mesh, else spheres inside the
-    mesh chosen greedily to cover its surface; `boxed` for a mesh that is not closed.
+def _mesh_cover(geometry, cap: int) -> list[tuple[np.ndarray, float]]:
+    """A closed mesh's spheres, in the link frame: its box-grid cover where no sphere of
+    it reaches more than MESH_BOX_REACH beyond the mesh, else spheres inside the mesh
+    chosen greedily to cover its surface; the box grid for a mesh that is not closed.
 
     A box grid of spheres of half the thinnest extent reaches beyond a curved or slanted
     link (an Inspire finger's by 7-22 mm, the Barrett palm's by 27 mm): the penetration
@@ -189,6 +190,7 @@ def _mesh_cover(geometry, cap: int, boxed: list) -> list[tuple[np.ndarray, float
 
     from nicag.geometry import geometry_mesh
 
+    boxed = _cover(geometry, cap, "box")
     mesh = geometry_mesh(geometry)
     if not mesh.is_watertight or mesh.volume <= 0:
         _MESH_COVERS[key] = boxed
@@ -201,7 +203,7 @@ def _mesh_cover(geometry, cap: int, boxed: list) -> list[tuple[np.ndarray, float
     low, high = mesh.bounds
     thin = float((high - low).min())
     step = MESH_GRID_SHARE * thin
-    while math.prod(int(math.ceil((hi - lo) / step)) + 1 for lo, hi in zip(low, high)) > 20000:
+    while math.prod(int(math.ceil((hi - lo) / step)) + 1 for lo, hi in zip(low, high)) > MESH_GRID_POINTS:
         step *= 1.25
     axes = [np.arange(lo + step / 2, hi, step) for lo, hi in zip(low, high)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
