@@ -5,7 +5,7 @@ printed beside the mean-grasp baseline.
     python benchmarks/first_experience.py --data DATA VARIANT [VARIANT ...]
 
 A variant is a '+'-joined list of changes to the quick bench preset's TrainConfig:
-`base` (none), `s<N>` (seed N), `b<N>` (batch size N), `e<N>` (N epochs), `w<N>` (KL
+`base` (none), `s<N>` (seed N), `b<N>` (batch size N), `e<N>` (N epochs), `m<N>` (at least N optimizer steps), `w<N>` (KL
 warm-up over N epochs), `w0` (no warm-up), `kl<X>` (KL weight X throughout),
 `noplateau` (no learning-rate cut), `phys0` (no training terms), `wait` (the warm-up's
 clock counts only epochs that left the mean grasp). Each variant prints
@@ -39,8 +39,8 @@ def config_for(variant: str):
             config = dataclasses.replace(config, physics=OFF)
         elif change.startswith("kl"):
             config = dataclasses.replace(config, weights=dataclasses.replace(config.weights, kl=float(change[2:])))
-        elif change[0] in "sbew" and number.isdigit():
-            field = {"s": "seed", "b": "batch_size", "e": "epochs", "w": "kl_warmup_epochs"}[change[0]]
+        elif change[0] in "sbewm" and number.isdigit():
+            field = {"s": "seed", "b": "batch_size", "e": "epochs", "w": "kl_warmup_epochs", "m": "min_steps"}[change[0]]
             config = dataclasses.replace(config, **{field: int(number)})
         else:
             raise SystemExit(f"unknown change {change!r} in variant {variant!r} (see --help)")

@@ -57,8 +57,18 @@ class TrainConfig:
     # decay of an exponential moving average of the weights (nicag.weight_average), which
     # is what validation judges and what training returns; None uses the last step's weights
     weight_average: float | None = None
+    # a floor on the optimizer steps of one training: a training set of few batches runs
+    # more epochs than `epochs` (`epochs_for`); 0 keeps `epochs`. Why: one object's 60
+    # grasps at batch 32 are 2 steps an epoch, 300 in 150 epochs, too few for a model
+    # trained from scratch to leave the mean grasp (benchmarks/README.md)
+    min_steps: int = 0
 
     def __post_init__(self):
+        for name in ("epochs", "batch_size", "min_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "min_steps" else 1):
+                raise InputError(f"TrainConfig.{name} must be a {'non-negative' if name == 'min_steps' else 'positive'} "
+                                 f"integer, got {value!r}")
         n = self.kl_warmup_epochs
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise InputError(f"TrainConfig.kl_warmup_epochs must be a non-negative integer, got {n!r}")
@@ -87,6 +97,14 @@ TRAIN_PRESETS = {
 # left the mean grasp: a model that predicts each object's mean grasp scores 1.0 by
 # definition; the quick stream's models that learned their grasps ended near 0.07
 MEAN_GRASP_SHARE = 0.8
+
+
+def epochs_for(config: TrainConfig, samples: int) -> int:
+    """The epochs a training on `samples` training grasps runs at most: `config.epochs`,
+    or more where that many epochs of ceil(samples / batch_size) steps stay below
+    `config.min_steps` steps."""
+    steps = max(1, math.ceil(samples / config.batch_size))
+    return max(config.epochs, math.ceil(config.min_steps / steps))
 
 
 def training_weights(config: TrainConfig, epoch: int, history: list[dict] | None = None) -> LossWeights:
@@ -208,7 +226,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
     `config.lr`, the rate times `config.lr_factor` on a plateau of the validation loss
     (never while at the mean grasp), the KL weight warmed up over
     `config.kl_warmup_epochs` (`training_weights`; the hooks get those weights), at
-    most `config.epochs` epochs of minibatches drawn by `generator`, an early stop, and
+    most `epochs_for(config, len(train))` epochs (`config.epochs`, or more to reach
+    `config.min_steps` optimizer steps) of minibatches drawn by `generator`, an early stop, and
     the weights of the best validation epoch (the training loss's without a validation
     set) restored at the end; with `config.weight_average`, those are the averaged weights.
     `config.augmentation` is applied to every training batch.
@@ -228,6 +247,7 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
     hooks = hooks or LoopHooks()
     if len(train) == 0:
         raise InputError("cannot train on an empty sample set")
+    epochs = epochs_for(config, len(train))
     if kinematics is None:
         kinematics = model.hand.kinematics(dtype=torch.float32)
     # foreach: one batched update over all tensors (the same numbers, a third of a small model's step on a CPU)
@@ -255,8 +275,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
         if average is not None and state.get("weight_average") is not None:
             average.load_state_dict(state["weight_average"])
         if report is not None:
-            more = len(history) < config.epochs and stale < config.early_stop_patience
-            report(f"{resume_path.parent}: resuming at epoch {len(history) + 1} of {config.epochs}" if more else
+            more = len(history) < epochs and stale < config.early_stop_patience
+            report(f"{resume_path.parent}: resuming at epoch {len(history) + 1} of {epochs}" if more else
                    f"{resume_path.parent}: resuming after its last epoch ({len(history)}), to finish the run")
         if log_path:  # an epoch logged after the last saved state is run again: log it once
             from nicag.io import write_text_atomic
@@ -264,8 +284,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
             write_text_atomic(log_path, "".join(json.dumps(r) + "\n" for r in history))
     first = len(history)
     log = open(log_path, "a") if log_path else None
-    bar = tqdm(range(first, config.epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True,
-               initial=first, total=config.epochs)
+    bar = tqdm(range(first, epochs), desc=description, unit="epoch", disable=not progress, dynamic_ncols=True,
+               initial=first, total=epochs)
     try:
         for epoch in bar:
             if stale >= config.early_stop_patience:

@@ -113,3 +113,31 @@ def test_a_plateau_at_the_mean_grasp_keeps_the_learning_rate(dlr):
     finally:
         train_module.at_mean_grasp = original
     assert history[-1]["lr"] < 1e-6
+
+
+def test_a_step_floor_adds_epochs_worked_by_hand():
+    from nicag.train import epochs_for
+
+    # 60 grasps at batch 32: 2 steps an epoch; 600 steps need 300 epochs, 601 need 301
+    assert epochs_for(TrainConfig(epochs=150, batch_size=32, min_steps=600), 60) == 300
+    assert epochs_for(TrainConfig(epochs=150, batch_size=32, min_steps=601), 60) == 301
+    # 720 grasps at batch 32: 23 steps an epoch, 3450 in 150 epochs, above the floor: unchanged
+    assert epochs_for(TrainConfig(epochs=150, batch_size=32, min_steps=600), 720) == 150
+    assert epochs_for(TrainConfig(epochs=150, batch_size=32), 60) == 150  # no floor
+
+
+@pytest.mark.parametrize("field, bad", [("min_steps", -1), ("min_steps", 1.5), ("epochs", 0), ("batch_size", True)])
+def test_a_bad_step_count_is_refused_naming_it(field, bad):
+    with pytest.raises(InputError, match=f"TrainConfig.{field} must be"):
+        TrainConfig(**{field: bad})
+
+
+def test_fit_runs_the_epochs_the_step_floor_asks_for(dlr):
+    stream = tiny_stream(dlr, count=1, m=8)
+    with stream.phase(0) as phase:
+        train = phase.train()
+    hooks = _Recorder()
+    batch = (len(train) + 1) // 2  # two steps an epoch
+    config = TrainConfig(epochs=2, batch_size=batch, min_steps=7, physics=OFF, early_stop_patience=99)
+    history = fit(tiny_model(dlr), train, None, config, generator=torch.Generator().manual_seed(0), hooks=hooks)
+    assert len(history) == 4 and len(hooks.kl) == 8  # ceil(7 / 2) epochs of 2 steps

@@ -95,7 +95,8 @@ def _check_list(values, what: str, minimum: int) -> tuple:
 
 @holds_folder("out_dir", "say")
 def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=None, seeds=None, orders=None,
-              epochs: int | None = None, batch_size: int | None = None, params: dict | None = None, simulate: bool = False, workers: int | None = None,
+              epochs: int | None = None, batch_size: int | None = None, min_steps: int | None = None,
+              params: dict | None = None, simulate: bool = False, workers: int | None = None,
               execution=None, progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
     """Run (or finish) a bench into `out_dir`; returns {"cells": [results], "files": [paths]}.
 
@@ -127,10 +128,11 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     for method, given in params.items():
         coerce_params(strategy_class(method).Params, given)  # a misspelt parameter fails before any folder is made
     config = base.train
-    for name, value in (("epochs", epochs), ("batch_size", batch_size)):
+    for name, value in (("epochs", epochs), ("batch_size", batch_size), ("min_steps", min_steps)):
         if value is not None:
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(f"{name} must be a positive integer, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "min_steps" else 1):
+                raise InputError(f"{name} must be a {'non-negative' if name == 'min_steps' else 'positive'} integer, "
+                                 f"got {value!r}")
             config = dataclasses.replace(config, **{name: value})
     from nicag.execution import available_config
 
@@ -145,7 +147,9 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     if len(dataset) < 2:
         raise InputError(f"{data_dir}: a continual bench needs a stream of at least 2 experiences, "
                          f"the dataset has {len(dataset)}")
-    train_record = {k: v for k, v in dataclasses.asdict(config).items() if k not in ("augmentation", "seed")}
+    # min_steps 0 is left out: a folder benched before the floor existed is the same job
+    train_record = {k: v for k, v in dataclasses.asdict(config).items()
+                    if k not in ("augmentation", "seed") and not (k == "min_steps" and v == 0)}
     job = Job("nicag bench", inputs={"data": input_record(data_dir, dataset.digest())},
               options={"preset": preset, "train": train_record, "model": base.model, "points": base.points,
                        "params": params})

@@ -58,6 +58,9 @@ def add_parser(sub) -> None:
                    help="object orders: 0 is the dataset's, k > 0 that order shuffled with seed k (default: the preset's)")
     p.add_argument("--epochs", type=count, metavar="N", help="epochs per experience at most (default: the preset's)")
     p.add_argument("--batch-size", type=count, metavar="B", help="minibatch size of every method (default: the preset's)")
+    p.add_argument("--min-steps", type=int, metavar="N",
+                   help="optimizer steps per experience at least: an experience of few batches runs more epochs "
+                        "than --epochs to reach them (default: the preset's)")
     p.add_argument("--set", dest="settings", type=_setting, action="append", default=[], metavar="METHOD.PARAM=VALUE",
                    help="override a strategy parameter, e.g. ni-wl-rm-kd.loss_scale=si (repeatable; default: none, "
                         "every strategy at its Table 1 defaults)")
@@ -80,7 +83,8 @@ def run_bench_command(args) -> int:
     for method, param, value in args.settings:
         params.setdefault(method, {})[param] = value
     out = run_bench(args.data, args.out, preset=args.preset, methods=args.methods, buffers=args.buffers,
-                    seeds=args.seeds, orders=args.orders, epochs=args.epochs, batch_size=args.batch_size, params=params, simulate=args.simulate,
+                    seeds=args.seeds, orders=args.orders, epochs=args.epochs, batch_size=args.batch_size,
+                    min_steps=args.min_steps, params=params, simulate=args.simulate,
                     workers=args.workers, execution=execution_from(args), progress=not args.quiet, restart=args.restart,
                     say=lambda message: print(message, file=sys.stderr))
     from nicag.cl.report import table2
