@@ -78,15 +78,26 @@ class Job:
         if record.get("command") != self.command:
             out.append(f"command {record.get('command')!r}, now {self.command!r}")
         for group in ("inputs", "options"):
-            old, new = record.get(group) or {}, _plain(getattr(self, group))
-            for key in sorted(set(old) | set(new)):
-                if old.get(key) != new.get(key):
-                    out.append(f"{'' if group == 'options' else 'input '}{key}: {_show(old.get(key))}, "
-                               f"now {_show(new.get(key))}")
+            out.extend(_differing(record.get(group) or {}, _plain(getattr(self, group)),
+                                  "" if group == "options" else "input "))
         version = (record.get("code") or {}).get("nicag")
         if version != code_version()["nicag"]:
             out.append(f"nicag version {version}, now {code_version()['nicag']}")
         return out
+
+
+def _differing(old: Mapping, new: Mapping, prefix: str) -> list[str]:
+    # a nested option (the training loop's fields) is named down to the field that differs
+    out = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if a == b:
+            continue
+        if isinstance(a, Mapping) and isinstance(b, Mapping) and "sha256" not in a:
+            out.extend(_differing(a, b, f"{prefix}{key}."))
+        else:
+            out.append(f"{prefix}{key}: {_show(a)}, now {_show(b)}")
+    return out
 
 
 def _plain(value):

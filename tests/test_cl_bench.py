@@ -168,3 +168,16 @@ def test_a_cell_simulated_before_refinement_gains_only_the_refined_parts(stream_
     assert again["seen"]["success_rate"] == -1.0
     assert again["seen_refined"] == full["seen_refined"] and again["unseen_refined"] == full["unseen_refined"]
     assert len(again["per_object"]) == len(full["per_object"])
+
+
+def test_a_step_floor_runs_more_epochs_and_is_part_of_the_job(stream_data, tmp_path):
+    out = tmp_path / "floor"
+    # one batch an experience: a floor of 3 steps is 3 epochs where --epochs says 1
+    (cell,) = run_bench(stream_data, out, methods=["finetune"], epochs=1, batch_size=4096, min_steps=3,
+                        progress=False)["cells"]
+    assert cell["epochs"] == [3] * len(cell["epochs"])
+    again = run("bench", "--data", str(stream_data), "--out", str(out), "--methods", "finetune", "--epochs", "1",
+                "--batch-size", "4096", "--quiet")
+    assert again.returncode == 1 and "min_steps" in again.stderr and "Traceback" not in again.stderr
+    negative = run("bench", "--data", str(stream_data), "--out", str(tmp_path / "neg"), "--min-steps", "-1", "--quiet")
+    assert negative.returncode == 1 and "min_steps" in negative.stderr and not (tmp_path / "neg").exists()

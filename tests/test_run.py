@@ -237,6 +237,16 @@ def test_resume_with_other_options_names_the_difference(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["job.json"]
 
 
+def test_a_nested_option_is_named_down_to_the_field_that_differs():
+    from nicag.jobs import Job
+
+    old = Job("nicag bench", {}, {"train": {"epochs": 150, "lr": 0.002, "weights": {"kl": 1.0}}, "points": 256})
+    new = Job("nicag bench", {}, {"train": {"epochs": 150, "lr": 0.002, "weights": {"kl": 0.5}, "min_steps": 600},
+                                  "points": 256})
+    assert new.differences(old.record()) == ["train.min_steps: none, now 600", "train.weights.kl: 1.0, now 0.5"]
+    assert new.differences(new.record()) == []
+
+
 def test_refinement_moves_penetrating_grasps_out_and_repeats_with_its_seed(dlr):
     """nicag.refine on real grasps pushed 1.5 cm into a sphere: after refinement the hand
     is less deep in it, and the same seed gives the same grasps."""
