@@ -52,9 +52,13 @@ BENCH_PRESETS = {
     # KL weight up over 100 epochs it leaves by epoch 80-110 in 3 of 3 (docs/continual.md);
     # with the warm-up's clock waiting at the mean grasp, seed 1 leaves at epoch 75 instead
     # of 112 and ends at val L 37 instead of 90 (benchmarks/first_experience.py s1 s1+wait).
-    # 256-point clouds make each step about a third as costly as 1024 do
+    # 256-point clouds make each step about a third as costly as 1024 do. At least 600
+    # steps per experience: one object's 60 grasps are 2 batches an epoch, 300 steps in 150
+    # epochs, and with them the first model's A_1 was 58.7 (NI-WL-RM-KD, seed 0) and its mAL
+    # 1.93x IID-Offline's; with 600, A_1 22.0 and 1.13x (benchmarks/README.md). IID-Offline's
+    # one training of 720 grasps has 3450 steps, above the floor: it is unchanged
     "quick": BenchPreset(train=TrainConfig(epochs=150, batch_size=32, plateau_patience=30, early_stop_patience=60,
-                                           kl_warmup_epochs=100, kl_warmup_waits=True),
+                                           kl_warmup_epochs=100, kl_warmup_waits=True, min_steps=600),
                          points=256),
     # the paper: 150 epochs, batch 512, buffers of 1K, 5K and 10K
     "paper": BenchPreset(buffers=PAPER_BUFFERS, seeds=(0, 1, 2), orders=(0, 1), train=TrainConfig(), model="paper",
@@ -128,6 +132,8 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     for method, given in params.items():
         coerce_params(strategy_class(method).Params, given)  # a misspelt parameter fails before any folder is made
     config = base.train
+    if epochs is not None and min_steps is None:  # epochs given: that many, not the preset's floor
+        min_steps = 0
     for name, value in (("epochs", epochs), ("batch_size", batch_size), ("min_steps", min_steps)):
         if value is not None:
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "min_steps" else 1):
