@@ -1,9 +1,10 @@
 """The paper's continual-learning claims checked on a `nicag bench` folder.
 
-    python benchmarks/cl_claims.py BENCH_DIR [--buffer N]
+    python benchmarks/cl_claims.py BENCH_DIR [BENCH_DIR ...] [--buffer N]
 
 Prints Table 2 (mAL and F, test sets without and with rotation, mean and 95% interval
-over the folder's seeds and orders) beside the paper's figures at its smallest buffer
+over the seeds and orders of the folders' cells together; a cell found in two folders is
+refused) beside the paper's figures at its smallest buffer
 (1K), then each claim with the numbers and whether it reproduced:
 
 1. NI-WL-RM-KD's mAL is below ER's and ER-RM's at the smallest buffer;
@@ -56,10 +57,17 @@ def main() -> None:
     from nicag.cl.report import display_name, load_results, table2
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("bench", help="a nicag bench folder")
-    parser.add_argument("--buffer", type=int, help="the buffer size to check (default: the smallest in the folder)")
+    parser.add_argument("bench", nargs="+", help="nicag bench folders (their cells taken together)")
+    parser.add_argument("--buffer", type=int, help="the buffer size to check (default: the smallest in the folders)")
     args = parser.parse_args()
-    results = load_results(args.bench)
+    results, where = [], {}
+    for folder in args.bench:
+        for result in load_results(folder):
+            if result["key"] in where:
+                raise SystemExit(f"cell {result['key']} is in both {where[result['key']]} and {folder}")
+            where[result["key"]] = folder
+            results.append(result)
+    args.bench = ", ".join(args.bench)
     rows = table2(results)
     buffers = sorted({r["buffer"] for r in rows if r["buffer"]})
     buffer = args.buffer or (buffers[0] if buffers else 0)
@@ -87,7 +95,7 @@ def main() -> None:
             print(f"claim 1: mAL NI-WL-RM-KD {mal[kd]:.2f} < {display_name(other)} {mal[other]:.2f}: {verdict} "
                   f"({100 * (1 - mal[kd] / mal[other]):.1f}% lower; paper {100 * (1 - 4.950 / PAPER_1K[other][0]):.1f}%); "
                   f"lower in {sum(a < b for a, b in pairs)} of {len(pairs)} runs: "
-                  + ", ".join(f"{a:.0f} / {b:.0f}" for a, b in pairs))
+                  + ", ".join(f"{a:.2f} / {b:.2f}" for a, b in pairs))
     rotated_f = {m: r["f_rotated_mean"] for m, r in chosen.items()}
     for view, figures in (("plain", forgetting), ("rotated", rotated_f)):
         for other in ("finetune", "ewc", "si"):
@@ -101,7 +109,8 @@ def main() -> None:
     if "offline" in mal:
         above = 100 * (mal[kd] / mal["offline"] - 1)
         print(f"claim 3: mAL NI-WL-RM-KD {mal[kd]:.2f} vs IID-Offline {mal['offline']:.2f}: {above:+.1f}% "
-              f"(goal within 10%: {'met' if above <= 10 else 'NOT met'}; paper +{100 * (4.950 / 3.470 - 1):.1f}%)")
+              f"(goal within 10%: {'met' if above <= 10 else 'NOT met'}; paper +{100 * (4.950 / 3.470 - 1):.1f}%); "
+              f"per run: " + ", ".join(f"{100 * (a / b - 1):+.1f}%" for a, b in _paired(results, kd, "offline", buffer)))
     ours = sorted(mal, key=mal.get)
     theirs = sorted((m for m in ours if m in PAPER_1K), key=lambda m: PAPER_1K[m][0])
     print("ranking by mAL here:  " + " < ".join(display_name(m) for m in ours))

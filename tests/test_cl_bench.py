@@ -58,6 +58,12 @@ def test_bench_writes_matrices_tables_and_figures_and_skips_finished_cells(strea
                       progress=False, say=messages.append)
     assert any("5 of 5 cells finished before" in m for m in messages)
     assert [r["R"] for r in again["cells"]] == [r["R"] for r in first["cells"]]
+    # a later run of one more method adds its cell; the tables keep the earlier ones
+    more = run_bench(stream_data, out, methods=["offline"], epochs=2, progress=False)
+    assert [r["key"] for r in more["cells"]] == ["offline_m0_s0_o0"]
+    table = (out / "table2.md").read_text()
+    assert "IID-Offline" in table and "Fine-tune" in table and "NI-WL-RM-KD" in table
+    assert len(json.loads((out / "loss_matrices.json").read_text())) == 6
     parallel = run_bench(stream_data, tmp_path / "parallel", methods=["finetune", "ni-wl-rm-kd"], buffers=[8], epochs=2,
                          workers=2, progress=False)
     by_key = {r["key"]: r["R"] for r in first["cells"]}

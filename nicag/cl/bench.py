@@ -170,9 +170,11 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
 
             results = simulate_cells(dataset, out, results, base.unseen, base.grasps_per_object, progress,
                                      data_dir=Path(data_dir), workers=workers, execution=execution)
-        from nicag.cl.report import write_report
+        from nicag.cl.report import load_results, write_report
 
-        files = write_report(results, out)
+        # the tables cover every cell of the folder (one job), also those an earlier run
+        # of other methods, buffers, seeds or orders added
+        files = write_report(load_results(out / "cells"), out)
         from nicag.io import write_text_atomic
 
         write_text_atomic(out / "bench.json", json.dumps({"cells": [c.key for c in cells], "preset": preset,
