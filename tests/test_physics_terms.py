@@ -242,3 +242,15 @@ def test_one_point_encoder_pass_per_step_gives_the_gradients_of_two(dlr):
         (loss + sum(terms.values())).backward()
         grads.append([p.grad.clone() for p in model.point_encoder.parameters()])
     assert all(torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(*grads))
+
+
+def test_the_hand_body_is_made_once_per_description_and_anew_for_other_fingertips(dlr):
+    import dataclasses
+
+    from nicag.hand import Hand
+
+    same = Hand(dlr.spec)  # another Hand of the same spec: the cached body
+    fewer = Hand(dataclasses.replace(dlr.spec, fingertip_links=dlr.spec.fingertip_links[:3]))
+    assert hand_body(same) is hand_body(dlr)
+    # DLR/HIT Hand II: two pads a finger, so five fingers give 10 and three give 6
+    assert len(hand_body(dlr).pad_point) == 10 and len(hand_body(fewer).pad_point) == 6

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 
 from nicag.energy import terms as energy_terms
@@ -96,7 +97,12 @@ def hand_body(hand):
     from nicag.energy.hand_body import HandBody
     from nicag.energy.hand_spheres import hand_spheres
 
-    key = (hand.spec.name, str(hand.spec.urdf))
+    spec = hand.spec
+    # everything the spheres and pads follow from: two specs of one URDF that differ in
+    # fingertips, pre-grasp, closed pose or metadata (a palm normal) get bodies of their own
+    key = (spec.name, str(spec.urdf), tuple(spec.joint_names), tuple(spec.geometry_links),
+           tuple(spec.fingertip_links), np.asarray(spec.pregrasp).tobytes(), np.asarray(spec.closed).tobytes(),
+           repr(sorted((str(k), repr(v)) for k, v in spec.metadata.items())))
     if key not in _BODIES:
         _BODIES[key] = HandBody(hand_spheres(hand, hand_frames(hand)))
     return _BODIES[key]
