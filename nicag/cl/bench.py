@@ -134,12 +134,9 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     config = base.train
     if epochs is not None and min_steps is None:  # epochs given: that many, not the preset's floor
         min_steps = 0
-    for name, value in (("epochs", epochs), ("batch_size", batch_size), ("min_steps", min_steps)):
-        if value is not None:
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "min_steps" else 1):
-                raise InputError(f"{name} must be a {'non-negative' if name == 'min_steps' else 'positive'} integer, "
-                                 f"got {value!r}")
-            config = dataclasses.replace(config, **{name: value})
+    given = {"epochs": epochs, "batch_size": batch_size, "min_steps": min_steps}
+    # TrainConfig refuses a bad value naming it, before any folder is made
+    config = dataclasses.replace(config, **{k: v for k, v in given.items() if v is not None})
     from nicag.execution import available_config
 
     execution = available_config(execution)
