@@ -1,14 +1,18 @@
 """What the continual strategies cost beside Fine-tune, measured in one run:
 
 (a) one training step (forward, backward, Adam step) of a minibatch of 32 grasps of one
-    object, through the strategy template's own code path (`minibatch_losses` and the
-    step's callbacks, `before_backward` and `after_update`): Fine-tune against EWC and SI
-    (their penalty in use: a Fisher, an importance and an anchor set), ER (its buffer
-    filled: 480 grasps over 12 objects) and NI-WL-RM-KD (the same 480 grasps, half weakly
-    half strongly learned; a previous model set, so the distillation term runs). A step
-    processes the minibatch's grasps plus those it replays and distils; they are counted
-    by a hook on the model's forward. Goal: every strategy's step cost per processed
-    grasp at most 1.5x Fine-tune's; the cost per step is printed beside it.
+    object, as `nicag.train.fit` runs it in the quick bench: the strategy's terms
+    (`minibatch_losses`), the training terms every strategy shares (nicag.model.physics,
+    on the batch's own grasps, the bench preset's weights) and the step's callbacks
+    (`before_backward`, `after_update`). Fine-tune against EWC and SI (their penalty in
+    use: a Fisher, an importance and an anchor set), ER (its buffer filled: 480 grasps over
+    12 objects) and NI-WL-RM-KD (the same 480 grasps, half weakly half strongly learned; a
+    previous model set, so the distillation term runs). A step processes the minibatch's
+    grasps plus those it replays and distils; they are counted by a hook on the model's
+    forward. Goal: every strategy's step cost per processed grasp at most 1.5x
+    Fine-tune's; the cost per step is printed beside it. Beside it, the same steps
+    without the shared training terms (the strategy's own code path alone), which is
+    where the strategies differ.
 (b) the memory update after an experience: NI-WL-RM-KD's `update_memory` (learnability
     of every pool sample, weak / diverse strong selection) over a buffer of 10,000 grasps
     on 100 objects plus one experience of 60 training grasps. Goal: under 5 s. ER-RM's
@@ -40,13 +44,16 @@ import nicag
 from nicag.cl import make_strategy
 from nicag.cl.distill import distillation_loss, frozen_copy
 from nicag.cl.memory import STRONG, WEAK, Pool
+from nicag.cl.bench import bench_preset
 from nicag.cl.replay import RETRIEVAL_AUGMENTATION
 from nicag.data.samples import SampleSet
+from nicag.energy.object_field import FieldStack
 from nicag.evaluate import random_wrist_grasps
 from nicag.grasp import Grasp
 from nicag.model import GraspCVAE, make_model_config
+from nicag.model.physics import TERMS as PHYSICS_TERMS, PhysicsWeights, physics_losses
 from nicag.objects import as_object
-from nicag.train import TrainConfig
+from nicag.train import TrainConfig, sharing
 
 STEP_OBJECTS, STEP_PER_OBJECT = 12, 40  # the step's buffer: 480 grasps
 UPDATE_OBJECTS, UPDATE_PER_OBJECT = 100, 100  # the update's buffer: 10,000 grasps
@@ -66,17 +73,22 @@ def primitive(k: int, rng: np.random.Generator) -> trimesh.Trimesh:
     return trimesh.creation.capsule(radius=rng.uniform(0.02, 0.035), height=rng.uniform(0.05, 0.1))
 
 
-def make_objects(hand, count: int, per_object: int, points: int, first: int = 0) -> tuple[SampleSet, list[str]]:
-    """Objects first..first+count-1, one cloud and `per_object` grasps each, as one SampleSet."""
-    clouds, grasps, index, names = [], [], [], []
+def make_objects(hand, count: int, per_object: int, points: int, first: int = 0,
+                 fields: bool = False) -> tuple[SampleSet, list[str]]:
+    """Objects first..first+count-1, one cloud and `per_object` grasps each, as one SampleSet;
+    with `fields`, each object's signed distance field too (as a dataset's experience has)."""
+    clouds, grasps, index, names, stacks = [], [], [], [], []
     for i, k in enumerate(range(first, first + count)):
         obj = as_object(primitive(k, np.random.default_rng(k)), name=f"object_{k:03d}", center=True)
+        if fields:
+            stacks.append(FieldStack.from_mesh(obj.mesh))
         clouds.append(torch.tensor(obj.sample_surface(points, seed=k), dtype=torch.float32))
         g = random_wrist_grasps(hand, obj, per_object, seed=k)
         grasps.append(Grasp(g.t.float(), g.q.float(), g.theta.float()))
         index.append(torch.full((per_object,), i, dtype=torch.long))
         names.append(obj.name)
-    return SampleSet(torch.stack(clouds), torch.cat(index), Grasp.cat(grasps)), names
+    return SampleSet(torch.stack(clouds), torch.cat(index), Grasp.cat(grasps),
+                     FieldStack.cat(stacks) if fields else None), names
 
 
 def fill(strategy, samples: SampleSet, names: list[str], two_parts: bool) -> None:
@@ -87,14 +99,19 @@ def fill(strategy, samples: SampleSet, names: list[str], two_parts: bool) -> Non
     strategy.memory.keep(pool, torch.arange(n), part=parts, score=torch.rand(n, dtype=torch.float64))
 
 
-def step_function(strategy, batch):
-    """The template's per-minibatch code path (Strategy._fit): the terms, the step and the
-    strategy's own step callbacks (SI's path integral); no plugins, no logging."""
+def step_function(strategy, batch, physics: PhysicsWeights | None):
+    """One step as nicag.train.fit runs it for the strategy: its terms, the shared training
+    terms `physics` (None: left out) in the same point-feature sharing block, the step and
+    the strategy's own step callbacks (SI's path integral); no plugins, no logging."""
     optimizer = torch.optim.Adam(strategy.model.parameters(), lr=strategy.config.lr, foreach=True)  # as _fit makes it
     strategy.model.train()
+    model, kinematics = strategy.model, strategy.kinematics
 
     def step():
-        losses = strategy.minibatch_losses(batch)
+        with sharing(model):
+            losses = strategy.minibatch_losses(batch)
+            if physics is not None:
+                losses.update(physics_losses(model, kinematics, batch, physics))
         optimizer.zero_grad(set_to_none=True)
         strategy.before_backward()
         sum(losses.values()).backward()
@@ -154,7 +171,7 @@ def main() -> None:
     points = model_config.num_points
     setup = time.perf_counter()
     # object 0 is the current experience; objects 1..100 fill the buffers
-    own, own_names = make_objects(hand, 1, max(batch_size, NEW_GRASPS), points)
+    own, own_names = make_objects(hand, 1, max(batch_size, NEW_GRASPS), points, fields=True)
     big_buffer, big_names = make_objects(hand, UPDATE_OBJECTS, UPDATE_PER_OBJECT, points, first=1)
     setup = time.perf_counter() - setup
     current = own.subset(torch.arange(NEW_GRASPS))  # the experience's training split
@@ -224,7 +241,9 @@ def main() -> None:
         return run
 
     kd_weights = ni.kd_weights()
-    timed = {f"step {name}": step_function(s, batch) for name, s in strategies.items()}
+    physics = bench_preset("quick").train.physics
+    timed = {f"step {name}": step_function(s, batch, physics) for name, s in strategies.items()}
+    timed.update({f"own {name}": step_function(s, batch, None) for name, s in strategies.items()})
     timed.update({
         "retrieval": retrieve,
         "term current": backward(lambda: ni.batch_loss(batch).mean()),
@@ -241,13 +260,14 @@ def main() -> None:
     for _ in range(3):  # warm-up
         for fn in timed.values():
             fn()
-    grasps = {name: processed_grasps(s, timed[f"step {name}"]) for name, s in strategies.items()}
+    grasps = {name: processed_grasps(s, timed[f"own {name}"]) for name, s in strategies.items()}
     samples_ms = {key: [] for key in timed}
     for _ in range(reps):  # interleaved, so that load on the machine falls on every figure alike
         for key, fn in timed.items():
             samples_ms[key].append(1000 * timed_once(fn))
     ms = {key: statistics.median(v) for key, v in samples_ms.items()}
     step_ms = {name: ms[f"step {name}"] for name in strategies}
+    own_ms = {name: ms[f"own {name}"] for name in strategies}
 
     # ---- (b) memory updates ------------------------------------------------------------------
     new_view = types.SimpleNamespace(train=lambda: current, name=own_names[0])
@@ -264,23 +284,30 @@ def main() -> None:
         update_s[name] = statistics.median(runs)
 
     # ---- the table -----------------------------------------------------------------------------
-    ft = step_ms["finetune"]
     print(f"hand {hand.spec.name}, model preset quick ({params / 1e6:.2f} M parameters), {points}-point clouds, "
           f"torch {torch.__version__} on {torch.get_num_threads()} thread; setup {setup:.1f} s")
     print(f"(a) training step, batch {batch_size} of one object (one cloud); buffers of {len(small_buffer)} grasps over "
           f"{STEP_OBJECTS} objects; median of {reps} after 3 warm-up steps")
     print()
-    print("| strategy | grasps a step | step ms | vs Fine-tune | ms per grasp | vs Fine-tune per grasp | goal |")
-    print("|---|---:|---:|---:|---:|---:|---|")
     labels = {"finetune": "Fine-tune", "ewc": "EWC", "si": "SI", "er": "ER", "ni-wl-rm-kd": "NI-WL-RM-KD"}
-    ft_per_grasp = ft / grasps["finetune"]
-    for name, step in step_ms.items():
-        per_grasp = step / grasps[name]
-        ratio = per_grasp / ft_per_grasp
-        goal = "" if name == "finetune" else \
-            f"at most {STEP_GOAL}x per grasp - {'met' if ratio <= STEP_GOAL else 'NOT met'}"
-        print(f"| {labels[name]} | {grasps[name]} | {step:.1f} | {step / ft:.2f}x | {per_grasp:.3f} | {ratio:.2f}x "
-              f"| {goal} |")
+    terms = ", ".join(f"{t} {getattr(physics, t)}" for t in PHYSICS_TERMS if getattr(physics, t) > 0)
+    for title, times in ((f"the bench's step: the strategy's terms and the shared training terms ({terms}; "
+                          f"{physics.prior_draws} prior draw a grasp)", step_ms),
+                         ("the strategy's own terms alone (no shared training terms)", own_ms)):
+        print(f"{title}:")
+        print()
+        print("| strategy | grasps a step | step ms | vs Fine-tune | ms per grasp | vs Fine-tune per grasp | goal |")
+        print("|---|---:|---:|---:|---:|---:|---|")
+        ft, ft_per_grasp = times["finetune"], times["finetune"] / grasps["finetune"]
+        for name, step in times.items():
+            per_grasp = step / grasps[name]
+            ratio = per_grasp / ft_per_grasp
+            goal = "" if name == "finetune" else \
+                f"at most {STEP_GOAL}x per grasp - {'met' if ratio <= STEP_GOAL else 'NOT met'}"
+            print(f"| {labels[name]} | {grasps[name]} | {step:.1f} | {step / ft:.2f}x | {per_grasp:.3f} | "
+                  f"{ratio:.2f}x | {goal} |")
+        print()
+    ft = own_ms["finetune"]
     print()
     kinematics_cur = ms["pose current grad"] + ms["pose current"]
     kinematics_extra = 2 * (ms["pose half grad"] + ms["pose half"])
@@ -305,7 +332,7 @@ def main() -> None:
     print(f"| - kinematics, replay and distillation, 2 x ({half} grasps fwd + bwd and {half} fwd) "
           f"| {kinematics_extra:.1f} | no |")
     print()
-    print(f"NI-WL-RM-KD's step costs {step_ms['ni-wl-rm-kd'] - ft:.1f} ms more than Fine-tune's: its two extra "
+    print(f"NI-WL-RM-KD's own terms cost {own_ms['ni-wl-rm-kd'] - ft:.1f} ms more than Fine-tune's: its two extra "
           f"terms and the retrieval take {ms['term replay'] + ms['term kd'] + ms['retrieval']:.1f} ms alone, of "
           f"which cloud encoding {encoding_extra:.1f} and kinematics {kinematics_extra:.1f}. ER's step encodes "
           f"{er_clouds:.1f} clouds a step (its {batch_size} retrieved grasps), Fine-tune's 1.")

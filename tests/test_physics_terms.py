@@ -122,6 +122,55 @@ def test_finger_contact_sums_each_fingers_nearest_pad():
     assert math.isclose(float(terms.finger_contact(distance, torch.tensor([0, 0, 1, 1]), 2)[0]), 0.02, abs_tol=1e-9)
 
 
+def test_points_inside_spheres_by_hand_with_its_gradient():
+    """Spheres of radius 0.02 at the origin and 0.01 at (0.03, 0, 0); points at (0.005, 0, 0)
+    (in the first, 0.015 deep), (0.028, 0, 0) (outside the first, 0.008 deep in the second)
+    and (0.1, 0, 0) (in none): 0.015 + 0.008 = 0.023. The gradient of the sum with respect
+    to a point is minus the unit vector from the centre of the sphere that holds it:
+    (-1, 0, 0) for the first point, (+1, 0, 0) for the second."""
+    points = torch.tensor([[[0.005, 0.0, 0.0], [0.028, 0.0, 0.0], [0.1, 0.0, 0.0]]], dtype=torch.float64,
+                          requires_grad=True)
+    centres = torch.tensor([[[0.0, 0.0, 0.0], [0.03, 0.0, 0.0]]], dtype=torch.float64, requires_grad=True)
+    radius = torch.tensor([0.02, 0.01], dtype=torch.float64)
+    value = terms.points_inside_spheres(points, centres, radius)
+    assert math.isclose(float(value.detach()[0]), 0.023, abs_tol=1e-12)
+    value.sum().backward()
+    assert torch.allclose(points.grad[0], torch.tensor([[-1.0, 0, 0], [1.0, 0, 0], [0, 0, 0]], dtype=torch.float64))
+    # the spheres feel the opposite pull: the first from point 0, the second from point 1
+    assert torch.allclose(centres.grad[0], torch.tensor([[1.0, 0, 0], [-1.0, 0, 0]], dtype=torch.float64))
+    with torch.no_grad():
+        assert math.isclose(float(terms.points_inside_spheres(points, centres, radius)[0]), 0.023, abs_tol=1e-12)
+
+
+def test_the_point_terms_match_every_distance_in_the_graph_in_value_and_gradient():
+    """The object-in-hand and contact terms keep only the pairs that count in their graph;
+    the same terms written over every distance (torch.cdist) give the same values and
+    gradients in float64, on random clouds, spheres and pads, cloud picked per pose."""
+    gen = torch.Generator().manual_seed(3)
+    clouds = (0.05 * torch.randn(3, 200, 3, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    centres = (0.04 * torch.randn(6, 15, 3, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    radius = 0.03 * torch.rand(15, generator=gen, dtype=torch.float64)
+    pads = (0.05 * torch.randn(6, 12, 3, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    index = torch.tensor([0, 1, 2, 2, 1, 0])
+    picked = clouds.index_select(0, index)
+    dense_inside = torch.relu((radius - torch.cdist(picked, centres)).amax(-1)).sum(-1)
+    dense_near = torch.cdist(pads, picked).amin(-1)
+    sparse_inside = terms.points_inside_spheres(clouds, centres, radius, index)
+    sparse_near = terms.cloud_distance(pads, clouds, index)
+    assert float(dense_inside.min()) > 0  # every pose has points inside its spheres
+    for sparse, dense in ((sparse_inside, dense_inside), (sparse_near, dense_near)):
+        assert torch.allclose(sparse, dense, atol=1e-15)
+        outer = (dense.detach() * 7 + 1)  # a loss that weighs poses unequally
+        want = torch.autograd.grad((dense * outer).sum(), (clouds, centres, pads), allow_unused=True,
+                                   retain_graph=True)
+        got = torch.autograd.grad((sparse * outer).sum(), (clouds, centres, pads), allow_unused=True,
+                                  retain_graph=True)
+        for a, b in zip(got, want):
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert torch.allclose(a, b, atol=1e-12)
+
+
 def test_the_contact_term_is_lower_with_fingertips_on_the_surface_than_2_cm_off_it(dlr):
     """An object made of small balls at the hand's pads: touching them, then the same
     object 2 cm further along the approach axis."""

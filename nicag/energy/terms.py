@@ -27,8 +27,17 @@ def points_inside_spheres(points: torch.Tensor, centres: torch.Tensor, radius: t
     the hand's solids, so a point it holds is inside the hand.
     """
     clouds = points if cloud_index is None else points.index_select(0, cloud_index)
-    depth = radius - torch.cdist(clouds, centres)  # (B, N, S)
-    return torch.relu(depth.amax(-1)).sum(-1)
+    with torch.no_grad():  # which sphere holds each point deepest: no gradient flows through the choice
+        deepest, sphere = (radius - torch.cdist(clouds, centres)).max(-1)  # (B, N)
+    if not torch.is_grad_enabled() or not any(t.requires_grad for t in (clouds, centres, radius)):
+        return torch.relu(deepest).sum(-1)
+    # the graph holds only the points inside the hand (a few of B x N), not B x N x S distances:
+    # the same sum and, away from ties between spheres, the same gradient as the dense form
+    pose, point = torch.nonzero(deepest > 0, as_tuple=True)
+    held = sphere[pose, point]
+    gap = clouds[pose, point] - centres[pose, held]
+    depth = radius[held] - (gap * gap).sum(-1).clamp_min(1e-24).sqrt()  # the clamp: finite where they coincide
+    return centres.new_zeros(len(centres)).index_add(0, pose, torch.relu(depth).to(centres.dtype))
 
 
 def finger_contact(pad_distance: torch.Tensor, pad_finger: torch.Tensor, fingers: int) -> torch.Tensor:
@@ -44,7 +53,13 @@ def cloud_distance(points: torch.Tensor, clouds: torch.Tensor, cloud_index: torc
     """(B, K) unsigned distance of points (B, K, 3) to the nearest point of their cloud
     (clouds (O, N, 3) picked by cloud_index (B,), or (B, N, 3))."""
     cloud = clouds if cloud_index is None else clouds.index_select(0, cloud_index)
-    return torch.cdist(points, cloud).amin(-1)
+    with torch.no_grad():  # each point's nearest cloud point: no gradient flows through the choice
+        nearest, which = torch.cdist(points, cloud).min(-1)  # (B, K)
+    if not torch.is_grad_enabled() or not (points.requires_grad or cloud.requires_grad):
+        return nearest
+    # the graph holds B x K distances, not B x K x N: the same values and, away from ties, gradient
+    gap = points - torch.gather(cloud, 1, which[..., None].expand(*which.shape, 3))
+    return (gap * gap).sum(-1).clamp_min(1e-24).sqrt()  # the clamp: finite where a point lies on the cloud
 
 
 def self_overlap(finger_centres: torch.Tensor, pair: torch.Tensor, reach: torch.Tensor) -> torch.Tensor:
