@@ -141,3 +141,18 @@ def test_fit_runs_the_epochs_the_step_floor_asks_for(dlr):
     config = TrainConfig(epochs=2, batch_size=batch, min_steps=7, physics=OFF, early_stop_patience=99)
     history = fit(tiny_model(dlr), train, None, config, generator=torch.Generator().manual_seed(0), hooks=hooks)
     assert len(history) == 4 and len(hooks.kl) == 8  # ceil(7 / 2) epochs of 2 steps
+
+
+def test_a_strategy_plans_the_epochs_the_step_floor_asks_for(dlr):
+    """What `nicag run`'s progress bar counts to: 8 training grasps in batches of 4 are two
+    steps an epoch, so a floor of 7 steps plans ceil(7 / 2) = 4 epochs where epochs says 2."""
+    stream = tiny_stream(dlr, count=1, m=8)
+    with stream.phase(0) as phase:
+        batch = (len(phase.train()) + 1) // 2
+    config = TrainConfig(epochs=2, batch_size=batch, min_steps=7, physics=OFF, early_stop_patience=99)
+    strategy = make_strategy("finetune", tiny_model(dlr), config)
+    planned, ran = [], []
+    strategy.on("before_epoch", lambda s: planned.append(s.planned_epochs))
+    strategy.on("after_epoch", lambda s: ran.append(s.epoch))
+    strategy.train_stream(stream)
+    assert planned == [4, 4, 4, 4] and len(ran) == 4

@@ -8,7 +8,8 @@ loss terms through `extra_losses`. Everything else is the same for every strateg
 - training on an experience is the model's own loop, `nicag.train.fit` (the one
   `train_model` runs), with the strategy's loss terms and callbacks as its hooks: Adam at
   `config.lr`, the rate divided by 10 on a plateau of the validation loss, at most
-  `config.epochs` epochs of minibatches of `config.batch_size` from the current
+  `config.epochs` epochs (more where `config.min_steps` asks for more steps than that
+  makes: `nicag.train.epochs_for`) of minibatches of `config.batch_size` from the current
   experience, early stop, and the weights of the best validation epoch kept. Validation
   is the current experience's val split (for a strategy that trains on the union: the union's);
 - the optimizer and its schedule are made afresh for every experience, for every strategy
@@ -29,7 +30,7 @@ from nicag.cl.access import StrategyView
 from nicag.cl.callbacks import CALLBACKS, CallbackError, callback_like_names, check_callback_name
 from nicag.errors import InputError, PluginError
 from nicag.losses import model_loss
-from nicag.train import LoopHooks, TrainConfig, fit
+from nicag.train import LoopHooks, TrainConfig, epochs_for, fit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,6 +103,7 @@ class Strategy:
         self.view: StrategyView | None = None
         self.experience_index = -1
         self.epoch = -1
+        self.planned_epochs = 0  # the epochs of the training under way, at most (nicag.train.epochs_for)
         self.batch = None
         self.losses: dict[str, torch.Tensor] = {}
         self.history: list[dict] = []  # one record per epoch of the current experience
@@ -229,6 +231,7 @@ class Strategy:
         if len(train) == 0:
             raise InputError(f"experience {self.view.name!r} has no training grasps")
         self.history = []  # filled as the epochs end
+        self.planned_epochs = epochs_for(self.config, len(train))  # what a progress bar counts to
         options = self.loop_options or LoopOptions()
         if options.resume_path is not None and not self.learns_at_end:
             raise InputError(f"strategy {self.name!r} learns at every experience: a per-epoch resume file holds one "

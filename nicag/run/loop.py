@@ -458,12 +458,20 @@ class ClosedLoop:
         self.say(f"experience {k + 1} of {total}: {key} ({item['reason']})")
         bar = tqdm(total=config.epochs, desc=f"train {k + 1}/{total}", unit="epoch", disable=not self.progress,
                    dynamic_ncols=True)
+
+        def count_to_plan(s):  # a step floor (config.min_steps) can plan more epochs than config.epochs
+            if bar.total != s.planned_epochs:
+                bar.total = s.planned_epochs
+                bar.refresh()
+
+        strategy.on("before_epoch", count_to_plan)
         strategy.on("after_epoch", lambda s: bar.update(1))
         start = time.perf_counter()
         try:
             strategy.train_stream(stream, start=k)
         finally:
             strategy._extra_callbacks["after_epoch"].pop()
+            strategy._extra_callbacks["before_epoch"].pop()
             bar.close()
         seconds = time.perf_counter() - start
         epochs = len(strategy.history)
