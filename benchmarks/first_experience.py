@@ -7,9 +7,10 @@ printed beside the mean-grasp baseline.
 A variant is a '+'-joined list of changes to the quick bench preset's TrainConfig:
 `base` (none), `s<N>` (seed N), `b<N>` (batch size N), `e<N>` (N epochs), `m<N>` (at least N optimizer steps), `w<N>` (KL
 warm-up over N epochs), `w0` (no warm-up), `kl<X>` (KL weight X throughout),
-`noplateau` (no learning-rate cut), `phys0` (no training terms), `wait` (the warm-up's
+`noplateau` (no learning-rate cut), `lv<X>` (the posterior's log-variance starts at -X:
+the encoder's last bias), `es<N>` (early stop after N epochs without a better validation), `phys0` (no training terms), `wait` (the warm-up's
 clock counts only epochs that left the mean grasp). Each variant prints
-every tenth epoch's val_total (the paper's L with the wrist terms), the baseline, the
+every tenth epoch's train_loss (the batch's own reconstruction loss) and val_total (the paper's L with the wrist terms), the baseline, the
 rate and whether the epoch is at the mean grasp, then the first epoch that left it.
 """
 
@@ -39,6 +40,10 @@ def config_for(variant: str):
             config = dataclasses.replace(config, physics=OFF)
         elif change.startswith("kl"):
             config = dataclasses.replace(config, weights=dataclasses.replace(config.weights, kl=float(change[2:])))
+        elif change.startswith("lv"):
+            continue  # set on the model (main)
+        elif change.startswith("es") and change[2:].isdigit():
+            config = dataclasses.replace(config, early_stop_patience=int(change[2:]))
         elif change[0] in "sbewm" and number.isdigit():
             field = {"s": "seed", "b": "batch_size", "e": "epochs", "w": "kl_warmup_epochs", "m": "min_steps"}[change[0]]
             config = dataclasses.replace(config, **{field: int(number)})
@@ -68,10 +73,16 @@ def main() -> None:
         config = config_for(variant)
         torch.manual_seed(config.seed)
         model = GraspCVAE(dataset.hand(), make_model_config("quick", num_points=points))
+        for change in variant.split("+"):
+            if change.startswith("lv"):  # the posterior's log-variance starts at -X, not about 0
+                head = model.grasp_encoder[-1]
+                with torch.no_grad():
+                    head.bias[model.config.latent:] = -float(change[2:])
         start = time.perf_counter()
         history = train_model(model, train, val, config, progress=False)
         for record in history[::10] + [history[-1]]:
-            print(f"  {variant}: epoch {record['epoch']:4d}  val_total {record['val_total']:7.1f}  "
+            print(f"  {variant}: epoch {record['epoch']:4d}  train_loss {record['train_loss']:7.1f}  "
+                  f"val_total {record['val_total']:7.1f}  "
                   f"baseline {record['val_baseline']:6.1f}  lr {record['lr']:.0e}  at mean grasp {record['at_mean_grasp']}")
         left = next((r["epoch"] for r in history if not r["at_mean_grasp"]), None)
         print(f"{variant}: left the mean grasp at epoch {left or 'never'}, best val_total "
