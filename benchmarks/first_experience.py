@@ -2,7 +2,7 @@
 the first object of a dataset's stream, with changes named on the command line, each
 printed beside the mean-grasp baseline.
 
-    python benchmarks/first_experience.py --data DATA VARIANT [VARIANT ...]
+    python benchmarks/first_experience.py --data DATA [--order K] VARIANT [VARIANT ...]
 
 A variant is a '+'-joined list of changes to the quick bench preset's TrainConfig:
 `base` (none), `s<N>` (seed N), `b<N>` (batch size N), `e<N>` (N epochs), `m<N>` (at least N optimizer steps), `w<N>` (KL
@@ -55,6 +55,8 @@ def config_for(variant: str):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
+    parser.add_argument("--order", type=int, default=0,
+                        help="the bench's object order: 0 the dataset's, k > 0 that order shuffled with seed k")
     parser.add_argument("variants", nargs="+")
     args = parser.parse_args()
 
@@ -65,7 +67,7 @@ def main() -> None:
 
     dataset = open_dataset(args.data)
     points = bench_preset("quick").points
-    stream = dataset.stream(points=points)
+    stream = dataset.stream(seed=args.order or None, points=points)
     with stream.phase(0) as phase:
         train, val = phase.train(), phase.val()
     print(f"{phase.name}: {len(train)} training and {len(val)} validation grasps")
