@@ -42,9 +42,9 @@ import trimesh
 
 import nicag
 from nicag.cl import make_strategy
+from nicag.cl.bench import bench_preset
 from nicag.cl.distill import distillation_loss, frozen_copy
 from nicag.cl.memory import STRONG, WEAK, Pool
-from nicag.cl.bench import bench_preset
 from nicag.cl.replay import RETRIEVAL_AUGMENTATION
 from nicag.data.samples import SampleSet
 from nicag.energy.object_field import FieldStack

@@ -59,6 +59,8 @@ def main() -> None:
                         help="the bench's object order: 0 the dataset's, k > 0 that order shuffled with seed k")
     parser.add_argument("variants", nargs="+")
     args = parser.parse_args()
+    if args.order < 0:
+        parser.error(f"--order must be 0 or more, got {args.order}")
 
     from nicag.cl.bench import bench_preset
     from nicag.data.storage import open_dataset
