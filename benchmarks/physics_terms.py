@@ -16,9 +16,11 @@ the paper's reading beside it:
 - own: `generate_grasps` as `nicag generate` draws them (50 codes per grasp, the draws of
   lowest grasp energy kept);
 - every draw: one code per grasp, nothing selected;
-- refined: the own grasps after `nicag.refine.refine_grasps`;
+- refined: n grasps refined from `--candidates` times as many own grasps, the n of lowest
+  grasp energy after `nicag.refine.refine_grasps` kept (`refine_drawn`; 1: the own grasps
+  themselves refined);
 - random wrist refined: random wrist poses around the object after the same refinement
-  (the floor that shows what the model adds).
+  and choice (the floor that shows what the model adds).
 
 With `--scans DIR` the mesh files in DIR are judged as a third split, "scans": grasps
 generated from each file in its own frame (as `nicag generate` writes them), moved into the
@@ -89,36 +91,39 @@ def train(dataset, folder: Path, name: str, epochs: int | None, seed: int):
 ROWS = ("own", "every draw", "refined", "random wrist refined")
 
 
-def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None, oversample=None, temperature=1.0):
+def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None, oversample=None, temperature=1.0,
+          candidates=1):
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
     from nicag.grasp import Grasp
     from nicag.model.generate import generate_grasps
-    from nicag.refine import refine_grasps
+    from nicag.refine import refine_drawn
 
     from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
     drawing = {"oversample": oversample or DEFAULT_OVERSAMPLE, "temperature": temperature}
     judged = {name: [] for name in rows}
     for k, obj in enumerate(objects):
-        if files and obj.name in files:
-            # a mesh file: generated from the file as a user would, in its own frame, then
-            # moved into the centred frame the simulation works in
-            placed = generate_grasps(model, files[obj.name], n=n, seed=seed + k, **drawing)
-            own = Grasp(placed.t - placed.t.new_tensor(obj.origin), placed.q, placed.theta)
-        else:
-            own = generate_grasps(model, obj, n=n, seed=seed + k, **drawing)
+        def draw(m, obj=obj, k=k):
+            if files and obj.name in files:
+                # a mesh file: generated from the file as a user would, in its own frame,
+                # then moved into the centred frame the simulation works in
+                placed = generate_grasps(model, files[obj.name], n=m, seed=seed + k, **drawing)
+                return Grasp(placed.t - placed.t.new_tensor(obj.origin), placed.q, placed.theta)
+            return generate_grasps(model, obj, n=m, seed=seed + k, **drawing)
+
+        own = draw(n)
         if "own" in judged:
             judged["own"].append(evaluate_grasps(hand, obj, own, sim_config=sim_config))
         if "every draw" in judged:
             draws = generate_grasps(model, obj, n=n, seed=seed + k, oversample=1, temperature=temperature)
             judged["every draw"].append(evaluate_grasps(hand, obj, draws, sim_config=sim_config))
         if "refined" in judged:
-            judged["refined"].append(evaluate_grasps(hand, obj, refine_grasps(hand, obj, own, seed=seed + k),
-                                                     sim_config=sim_config))
+            refined = refine_drawn(hand, obj, draw, n, candidates=candidates, seed=seed + k)
+            judged["refined"].append(evaluate_grasps(hand, obj, refined, sim_config=sim_config))
         if "random wrist refined" in judged:
-            wrists = random_wrist_grasps(hand, obj, n, seed=seed + k)
-            judged["random wrist refined"].append(
-                evaluate_grasps(hand, obj, refine_grasps(hand, obj, wrists, seed=seed + k), sim_config=sim_config))
+            wrists = refine_drawn(hand, obj, lambda m, obj=obj, k=k: random_wrist_grasps(hand, obj, m, seed=seed + k),
+                                  n, candidates=candidates, seed=seed + k)
+            judged["random wrist refined"].append(evaluate_grasps(hand, obj, wrists, sim_config=sim_config))
     return {name: summarize(q) for name, q in judged.items()}
 
 
@@ -140,6 +145,8 @@ def main() -> None:
                         help="which grasps to judge (an ablation may judge the own grasps only)")
     parser.add_argument("--oversample", type=int, help="codes drawn per own grasp (default: generate's)")
     parser.add_argument("--temperature", type=float, default=1.0, help="the prior's scale for the draws")
+    parser.add_argument("--candidates", type=int, help="grasps refined for each refined grasp kept "
+                        "(default nicag.refine.REFINE_CANDIDATES; 1: the own grasps themselves)")
     args = parser.parse_args()
 
     from nicag.data.storage import open_dataset
@@ -161,6 +168,9 @@ def main() -> None:
         paths = sorted(str(f) for f in Path(args.scans).iterdir() if f.suffix.lower() in MESH_SUFFIXES)
         splits["scans"] = [load_object(f) for f in paths]
         files = {obj.name: f for obj, f in zip(splits["scans"], paths)}
+    from nicag.refine import REFINE_CANDIDATES
+
+    candidates = args.candidates or REFINE_CANDIDATES
     out = Path(args.out)
     for name in args.configs:
         start = time.perf_counter()
@@ -174,14 +184,17 @@ def main() -> None:
             for split in args.splits:
                 if split in splits:
                     line[split] = judge(model, hand, splits[split], args.n, args.seed, sim_config, args.rows, files,
-                                        args.oversample, args.temperature)
+                                        args.oversample, args.temperature, candidates)
         line["seconds"] = time.perf_counter() - start
         judged = "_".join(sorted(k for k in splits if k in line))
         from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
-        line["drawing"] = {"oversample": args.oversample or DEFAULT_OVERSAMPLE, "temperature": args.temperature}
+        line["drawing"] = {"oversample": args.oversample or DEFAULT_OVERSAMPLE, "temperature": args.temperature,
+                           "refine_candidates": candidates}
         if args.oversample or args.temperature != 1.0:
             judged += f"_o{args.oversample or 'default'}_t{args.temperature:g}"
+        if candidates != REFINE_CANDIDATES:
+            judged += f"_c{candidates}"
         (out / name / f"result_{judged}.json").write_text(json.dumps(line, indent=1))
         print(f"== {name}: {len(history)} epochs, best {best['epoch']}, val L {best['val_total']:.1f} "
               f"(baseline {best['val_baseline']:.1f}, at mean grasp: {best['at_mean_grasp']})", flush=True)

@@ -9,6 +9,12 @@ hand out of the object, fingers apart, joints within limits) from the grasp itse
 `step` of the synthesizer's step sizes and its final temperature. Its verdicts are
 reported beside the model's own grasps, never instead of them, and beside the same
 refinement of random wrist poses: the floor that shows what the model adds.
+
+With `keep`, every grasp given is refined and the `keep` of lowest grasp energy after the
+refinement are returned (no simulation chooses them). Callers that report refined grasps
+draw `REFINE_CANDIDATES` grasps for each one they keep: on the quick stream's IID-Offline
+model, 8 candidates a kept grasp held 81.7% on seen objects against 71.7% for one
+(benchmarks/README.md, "Refinement that chooses").
 """
 
 from __future__ import annotations
@@ -21,14 +27,17 @@ from nicag.grasp import Grasp
 
 REFINE_STEPS = 150
 REFINE_STEP = 0.5  # of the synthesizer's step sizes
+REFINE_CANDIDATES = 8  # grasps refined for each one kept, where refined grasps are reported
 
 
 def refine_grasps(hand, obj, grasps: Grasp, steps: int = REFINE_STEPS, seed: int = 0, step: float = REFINE_STEP,
-                  config=None) -> Grasp:
+                  config=None, keep: int | None = None) -> Grasp:
     """`grasps` (n,) of `hand` on `obj`, in obj's frame, after `steps` annealing steps of
     the grasp energy; joints clamped to their limits, couplings applied. config: the
     OptimizeConfig whose energy weights, step sizes and final temperature are used
-    (default the synthesizer's). Seeded: the same seed gives the same grasps."""
+    (default the synthesizer's). keep: return only the `keep` refined grasps of lowest
+    energy, lowest first (all n, in their order, when None). Seeded: the same seed gives
+    the same grasps."""
     from nicag.data.optimize import GraspOptimizer, OptimizeConfig
     from nicag.objects import as_object
     from nicag.rotations import matrix_to_quat, matrix_to_rot6d, quat_to_matrix, rot6d_to_matrix
@@ -42,6 +51,8 @@ def refine_grasps(hand, obj, grasps: Grasp, steps: int = REFINE_STEPS, seed: int
     spec = hand.spec
     if grasps.dof != spec.dof:
         raise InputError(f"grasps have {grasps.dof} joint angles; hand {spec.name!r} has {spec.dof}")
+    if keep is not None and (isinstance(keep, bool) or not isinstance(keep, int) or not 1 <= keep <= len(grasps)):
+        raise InputError(f"keep must be an integer from 1 to the {len(grasps)} grasps given, got {keep!r}")
     if len(grasps) == 0:
         return grasps
     obj = as_object(obj)
@@ -63,4 +74,18 @@ def refine_grasps(hand, obj, grasps: Grasp, steps: int = REFINE_STEPS, seed: int
     theta = grasps.theta.detach().double().numpy().copy()
     theta[:, free_index] = result["free"].numpy()
     theta = spec.couple(np.clip(theta, spec.lower, spec.upper))
-    return Grasp(result["t"], matrix_to_quat(rot6d_to_matrix(result["r6"])), torch.tensor(theta))
+    refined = Grasp(result["t"], matrix_to_quat(rot6d_to_matrix(result["r6"])), torch.tensor(theta))
+    if keep is None:
+        return refined
+    best = torch.argsort(result["energy"], stable=True)[:keep]
+    return Grasp(refined.t[best], refined.q[best], refined.theta[best])
+
+
+def refine_drawn(hand, obj, draw, n: int, candidates: int = REFINE_CANDIDATES, **refine_options) -> Grasp:
+    """n refined grasps: `draw(n * candidates)` grasps (a callable returning a Grasp, e.g.
+    the model's own grasps or random wrists) refined by `refine_grasps`, the n of lowest
+    energy kept. candidates 1 refines n drawn grasps and keeps them all."""
+    if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 1:
+        raise InputError(f"refinement candidates must be a positive integer, got {candidates!r}")
+    grasps = draw(n * candidates)
+    return refine_grasps(hand, obj, grasps, keep=n if candidates > 1 else None, **refine_options)

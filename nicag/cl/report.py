@@ -32,6 +32,7 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from nicag.cl.simulate import PARTS as SIMULATION_PARTS
+from nicag.refine import REFINE_CANDIDATES
 
 DISPLAY_NAMES = {
     "finetune": "Fine-tune", "offline": "IID-Offline", "ewc": "EWC", "si": "SI", "er": "ER", "er-rm": "ER-RM",
@@ -287,7 +288,8 @@ def _table45_markdown(results, rows) -> str:
     return ("# Tables 4-5: grasps of the final model in simulation, seen and unseen objects\n\n"
             "SR: success rate of the headline test; SR (paper reading): the same grasps under the "
             "paper's words read literally (lenient). Penetration depth and volume: lower is better. "
-            "Refined: the same grasps after `nicag.refine.refine_grasps` (the model's own grasps "
+            f"Refined: as many grasps, kept by their grasp energy from {REFINE_CANDIDATES} times as many generated and "
+            "refined (`nicag.refine.refine_drawn`; no simulation chooses them; the model's own grasps "
             "stay the first columns).\n\n"
             + _runs_line(simulated, rows) + "\n" + markdown(rows, columns))
 

@@ -1,7 +1,7 @@
 """`nicag bench --simulate`: each final model's generated grasps judged in simulation,
 on the stream's (seen) objects and on unseen adversarial ones, shaped like the paper's
-Tables 4 and 5: the model's own grasps and, beside them, the same grasps after
-`nicag.refine`. The headline success test decides; the paper's literal reading is
+Tables 4 and 5: the model's own grasps and, beside them, refined grasps (`nicag.refine`:
+grasps generated the same way, refined, the lowest in energy kept). The headline success test decides; the paper's literal reading is
 reported beside it (nicag.evaluate)."""
 
 from __future__ import annotations
@@ -18,18 +18,19 @@ def unseen_objects(count: int):
     return list(load_object_set("adversarial", n=int(count), seed=UNSEEN_SEED)) if count else []
 
 
-# every split of a cell's simulation: the model's own grasps and the same grasps after
-# nicag.refine (reported beside them, never instead)
+# every split of a cell's simulation: the model's own grasps and refined grasps
+# (nicag.refine.refine_drawn) (reported beside them, never instead)
 PARTS = ("seen", "unseen", "seen_refined", "unseen_refined")
 
 
 def simulate_model(model, objects_seen, objects_unseen, n: int, seed: int = 0, parts=PARTS) -> dict:
     """{part: summary for each of `parts`, "per_object": [...]} for one model: on each
     object `n` generated grasps judged as they are ("seen", "unseen") and after
-    `refine_grasps` ("seen_refined", "unseen_refined")."""
+    refinement ("seen_refined", "unseen_refined": `refine_drawn`, n of REFINE_CANDIDATES
+    times as many generated grasps kept by their energy after refinement)."""
     from nicag.evaluate import evaluate_grasps, summarize
     from nicag.model.generate import generate_grasps
-    from nicag.refine import refine_grasps
+    from nicag.refine import refine_drawn
 
     unknown = sorted(set(parts) - set(PARTS))
     if unknown:
@@ -42,7 +43,8 @@ def simulate_model(model, objects_seen, objects_unseen, n: int, seed: int = 0, p
         for k, obj in enumerate(objects if wanted else ()):
             own = generate_grasps(model, obj, n=n, seed=seed)
             for part in wanted:
-                grasps = own if part == split else refine_grasps(hand, obj, own, seed=seed + k)
+                grasps = own if part == split else refine_drawn(
+                    hand, obj, lambda m: generate_grasps(model, obj, n=m, seed=seed), n, seed=seed + k)
                 quality = evaluate_grasps(hand, obj, grasps)
                 qualities[part].append(quality)
                 out["per_object"].append({"split": part, **quality.to_dict()})

@@ -74,26 +74,41 @@ class Run:
         model.load_state_dict(load_sealed(files[-1], CHECKPOINT_FORMAT, "run checkpoint")["model"])
         return model
 
-    def generate(self, mesh_or_cloud, n: int = 20, seed: int = 0, refine: bool | int = False):
+    def generate(self, mesh_or_cloud, n: int = 20, seed: int = 0, refine: bool | int = False,
+                 candidates: int | None = None):
         """n grasps (nicag.Grasp) for a mesh (trimesh.Trimesh, GraspObject, mesh file or
         object name), in that mesh's own frame; or for a point cloud ((N, 3) points on an
-        object's surface, in metres), in the cloud's frame. refine: also refine them on the
-        mesh (nicag.refine; True: the run's number of steps, an int: that many)."""
-        grasps = self._generate(mesh_or_cloud, n, seed)
+        object's surface, in metres), in the cloud's frame. refine: refine them on the mesh
+        instead (nicag.refine; True: the run's number of steps, an int: that many):
+        `candidates` times n grasps are generated and refined and the n of lowest grasp
+        energy returned (default the run's refine_candidates, else REFINE_CANDIDATES; 1:
+        the n generated grasps refined)."""
         if not refine:
-            return grasps
+            return self._generate(mesh_or_cloud, n, seed)
         if isinstance(mesh_or_cloud, (np.ndarray, torch.Tensor)):
             raise InputError("refinement needs the object's mesh, not only a point cloud")
         from nicag.objects import as_object, grasp_frame_origin, load_object
-        from nicag.refine import REFINE_STEPS, refine_grasps
+        from nicag.refine import REFINE_CANDIDATES, REFINE_STEPS, refine_drawn
 
-        steps = (self.config["preset"].get("refine_steps") or REFINE_STEPS) if refine is True else int(refine)
+        preset = self.config["preset"]
+        steps = (preset.get("refine_steps") or REFINE_STEPS) if refine is True else int(refine)
+        if candidates is None:
+            candidates = preset.get("refine_candidates") or REFINE_CANDIDATES
+
+        def draw(m):
+            return self._generate(mesh_or_cloud, m, seed)
+
         if isinstance(mesh_or_cloud, (str, Path)):  # refined in the centred object's frame, then moved back
             obj = load_object(str(mesh_or_cloud))
-            shift = torch.tensor(grasp_frame_origin(mesh_or_cloud, obj), dtype=grasps.t.dtype)
-            moved = refine_grasps(self.hand, obj, Grasp(grasps.t - shift, grasps.q, grasps.theta), steps=steps, seed=seed)
-            return Grasp(moved.t + shift, moved.q, moved.theta)
-        return refine_grasps(self.hand, as_object(mesh_or_cloud), grasps, steps=steps, seed=seed)
+            shift = torch.tensor(grasp_frame_origin(mesh_or_cloud, obj), dtype=torch.float64)
+
+            def centred(m):
+                grasps = draw(m)
+                return Grasp(grasps.t - shift.to(grasps.t.dtype), grasps.q, grasps.theta)
+
+            moved = refine_drawn(self.hand, obj, centred, n, candidates=candidates, steps=steps, seed=seed)
+            return Grasp(moved.t + shift.to(moved.t.dtype), moved.q, moved.theta)
+        return refine_drawn(self.hand, as_object(mesh_or_cloud), draw, n, candidates=candidates, steps=steps, seed=seed)
 
     def _generate(self, mesh_or_cloud, n: int, seed: int):
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:

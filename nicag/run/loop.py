@@ -146,10 +146,11 @@ def _synthesize(task):
     return _run_task(task)
 
 
-def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0) -> dict:
+def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0, refine_candidates: int = 1) -> dict:
     """The headline test and penetration of n grasps on obj: the model's (model_blob) or,
-    with model_blob None, random wrists'; with refine_steps, also of the same grasps
-    refined (nicag.refine), under "refined"."""
+    with model_blob None, random wrists'; with refine_steps, also of n refined grasps
+    under "refined": `refine_candidates` times as many drawn the same way, refined, the n
+    of lowest energy kept (nicag.refine.refine_drawn)."""
     import io
 
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps
@@ -157,7 +158,8 @@ def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0)
 
     hand = load_hand(hand_spec)
     if model_blob is None:
-        grasps = random_wrist_grasps(hand, obj, n, seed=seed)
+        def draw(m):
+            return random_wrist_grasps(hand, obj, m, seed=seed)
     else:
         from nicag.model import GraspCVAE, ModelConfig
         from nicag.model.generate import generate_grasps
@@ -166,12 +168,15 @@ def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0)
         with torch.random.fork_rng(devices=[]):  # judging leaves training's RNG as it was
             model = GraspCVAE(hand, ModelConfig.from_dict(config))
         model.load_state_dict(torch.load(io.BytesIO(state), weights_only=True))
-        grasps = generate_grasps(model, obj, n=n, seed=seed)
-    out = evaluate_grasps(hand, obj, grasps).to_dict()
-    if refine_steps:
-        from nicag.refine import refine_grasps
 
-        out["refined"] = evaluate_grasps(hand, obj, refine_grasps(hand, obj, grasps, steps=refine_steps, seed=seed)).to_dict()
+        def draw(m):
+            return generate_grasps(model, obj, n=m, seed=seed)
+    out = evaluate_grasps(hand, obj, draw(n)).to_dict()
+    if refine_steps:
+        from nicag.refine import refine_drawn
+
+        refined = refine_drawn(hand, obj, draw, n, candidates=refine_candidates, steps=refine_steps, seed=seed)
+        out["refined"] = evaluate_grasps(hand, obj, refined).to_dict()
     return out
 
 
@@ -368,7 +373,7 @@ class ClosedLoop:
         objects = self.objects_by_name()
         p = self.setup.preset
         futures = {n: self.pool.submit(_judge, self.hand.spec, model_blob, objects[n], p.judge_grasps, self.setup.seed,
-                                       p.refine_steps)
+                                       p.refine_steps, p.refine_candidates)
                    for n in names}
         out = {}
         with tqdm(total=len(names), desc=desc, unit="object", disable=not self.progress, dynamic_ncols=True) as bar:

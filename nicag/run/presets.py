@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from nicag.data.optimize import OptimizeConfig
 from nicag.errors import InputError
+from nicag.refine import REFINE_CANDIDATES
 from nicag.train import TrainConfig
 
 
@@ -21,7 +22,9 @@ class RunPreset:
     threshold: an object whose success rate is below it goes back for fresh data, at most
     max_requeues times; workers: processes for synthesis and evaluation (None: every core);
     refine_steps: the judged grasps are also refined this many steps (nicag.refine) and the
-    threshold applies to the refined ones (0: no refinement, the model's own grasps decide).
+    threshold applies to the refined ones (0: no refinement, the model's own grasps decide);
+    refine_candidates: grasps drawn and refined for each refined grasp judged, the lowest in
+    energy kept (nicag.refine.refine_drawn; 1: the judged grasps themselves refined).
     """
 
     name: str
@@ -38,6 +41,7 @@ class RunPreset:
     max_requeues: int = 1
     workers: int | None = None
     refine_steps: int = 150
+    refine_candidates: int = REFINE_CANDIDATES
     optimize: OptimizeConfig = field(default_factory=OptimizeConfig)
 
     def to_dict(self) -> dict:
@@ -72,7 +76,7 @@ RUN_PRESETS = {
     # for tests and trials: two objects, a few grasps, a few epochs
     "tiny": RunPreset("tiny", objects=2, unseen=1, grasps=8, min_grasps=4, points=128,
                       train=TrainConfig(epochs=3, batch_size=16, plateau_patience=2, early_stop_patience=3),
-                      buffer=8, judge_grasps=4, threshold=0.5, refine_steps=20,
+                      buffer=8, judge_grasps=4, threshold=0.5, refine_steps=20, refine_candidates=2,
                       optimize=OptimizeConfig(batch_size=32, max_attempts=96, give_up_after=96)),
     # the paper's scale, for a GPU or a cluster: 278 objects, 3600 grasps each, 150 epochs
     # of batches of 512, a 1K buffer, 48 unseen objects

@@ -184,12 +184,16 @@ def _grasp_pictures(out: Path, state: dict, setup, say) -> list[tuple[str, Path]
         from nicag.sim.render import render_grasps
 
         for name in chosen:
-            grasps = generate_grasps(model, objects[name], n=setup.preset.judge_grasps, seed=setup.seed)
-            if setup.preset.refine_steps:
-                from nicag.refine import refine_grasps
+            def draw(m, obj=objects[name]):
+                return generate_grasps(model, obj, n=m, seed=setup.seed)
 
-                grasps = refine_grasps(setup.hand, objects[name], grasps, steps=setup.preset.refine_steps,
-                                       seed=setup.seed)
+            grasps = draw(setup.preset.judge_grasps)
+            if setup.preset.refine_steps:
+                from nicag.refine import refine_drawn
+
+                grasps = refine_drawn(setup.hand, objects[name], draw, setup.preset.judge_grasps,
+                                      candidates=setup.preset.refine_candidates, steps=setup.preset.refine_steps,
+                                      seed=setup.seed)
             split = "unseen" if name in final["unseen"] else "seen"
             file = out / PICTURES / f"grasps_{_short(name).replace('/', '_')}.png"
             render_grasps(setup.hand, objects[name], grasps[:min(8, len(grasps))], file, cols=4, simulate=True)
@@ -258,15 +262,16 @@ def _html_table(header, rows) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def _sections(result: dict, state: dict, figures: dict, grasps: list) -> list[tuple[str, list]]:
+def _sections(result: dict, state: dict, figures: dict, grasps: list, candidates: int = 1) -> list[tuple[str, list]]:
     """The report's sections: (title, [("text", str) | ("table", key) | ("picture", caption, path)])."""
     m = result["metrics"]
     headline = ("The headline success test: the grasp is closed on the object and must hold it against gravity "
                 "in six directions after a shake, touching it with at least two fingers, with the initial overlap "
                 "bounded. The paper's lenient reading (gravity along -z only, any contact) is given beside it, "
                 "and random wrist poses facing the object are the floor. 'model' rows are the model's own grasps, "
-                "as the paper judges them; 'model + refinement' rows are the same grasps after a short annealing "
-                "of the grasp energy (nicag.refine, DVGG's refinement step), compared with random wrists refined "
+                "as the paper judges them; 'model + refinement' rows are the model's grasps after a short annealing "
+                "of the grasp energy (nicag.refine, DVGG's refinement step), as many kept by their energy from "
+                f"{candidates} times as many drawn, compared with random wrists refined and kept "
                 "the same way; the re-queue threshold applies to the refined grasps when there are any.")
     events = result["requeues"]
     short = {(s["object"], s["round"]) for s in result["skipped"]}
@@ -335,7 +340,7 @@ def write_report(out: Path, state: dict, result: dict, setup, say: Callable[[str
     }
     grasps = _grasp_pictures(out, state, setup, say)
     tables = _tables(result, state)
-    sections = _sections(result, state, figures, grasps)
+    sections = _sections(result, state, figures, grasps, setup.preset.refine_candidates)
     title = f"nicag run: {result['hand']}, {result['strategy']}"
     md, body = [f"# {title}", ""], [f"<h1>{html.escape(title)}</h1>"]
     for heading, parts in sections:
