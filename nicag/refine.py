@@ -13,8 +13,8 @@ refinement of random wrist poses: the floor that shows what the model adds.
 With `keep`, every grasp given is refined and the `keep` of lowest grasp energy after the
 refinement are returned (no simulation chooses them). Callers that report refined grasps
 draw `REFINE_CANDIDATES` grasps for each one they keep: on the quick stream's IID-Offline
-model, 8 candidates a kept grasp held 81.7% on seen objects against 71.7% for one
-(benchmarks/README.md, "Refinement that chooses").
+model, 8 candidates a kept grasp held 81.7% / 60.0% on seen / unseen objects against
+72.5% / 43.8% for one (benchmarks/README.md, "refinement that chooses").
 """
 
 from __future__ import annotations
