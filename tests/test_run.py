@@ -314,3 +314,59 @@ def test_a_run_learns_from_a_dataset_given_with_data(tmp_path, dlr, capsys):
     assert {k: v["source"] for k, v in index.items()} == {"test/cube": "dataset", "test/cube2": "dataset"}
     assert not list((out / "data").glob("*.npz"))  # nothing synthesized, nothing copied
     assert "2 experiences (0 re-queued)" in capsys.readouterr().out
+
+
+def _dlr_urdf_copy(folder: Path) -> Path:
+    """The built-in hand's URDF, copied under another robot name: a hand nicag has not registered."""
+    from nicag.hand import load_hand
+
+    text = Path(load_hand("dlr_hit2").spec.urdf).read_text()
+    copy = folder / "my_hand.urdf"
+    copy.write_text(text.replace('<robot name="dlr_hit2"', '<robot name="my_hand"', 1))
+    return copy
+
+
+def test_a_run_records_the_urdf_file_of_a_hand_given_as_one_and_not_of_a_registered_hand(tmp_path):
+    from nicag.run.loop import prepare
+
+    urdf = _dlr_urdf_copy(tmp_path)
+    given = prepare(hand=str(urdf), objects="household/sphere_00", unseen="none", preset="tiny", workers=1)
+    assert given.options()["hand"]["name"] == "my_hand"
+    assert given.options()["hand"]["urdf"] == str(urdf.resolve())
+    registered = prepare(objects="household/sphere_00", unseen="none", preset="tiny", workers=1)
+    assert "urdf" not in registered.options()["hand"]
+
+
+@pytest.mark.slow
+def test_load_run_finds_a_hand_given_as_a_urdf_file_and_refuses_another(finished_run, tmp_path):
+    """A run folder whose record names the URDF file its hand was read from (the tiny run's
+    record given a copy of the built-in hand's URDF: the same name and joints, so its
+    model loads) is reloaded from that file; another hand is refused by name."""
+    import shutil
+
+    import nicag
+    from nicag.hand import load_hand
+
+    out, _ = finished_run
+    copy = tmp_path / "run"
+    shutil.copytree(out, copy)
+    urdf = tmp_path / "copied.urdf"
+    urdf.write_text(Path(load_hand("dlr_hit2").spec.urdf).read_text())
+    config = json.loads((copy / "config.json").read_text())
+    config["hand"] = {**config["hand"], "urdf": str(urdf)}
+    (copy / "config.json").write_text(json.dumps(config))
+    run = nicag.load_run(copy)
+    assert Path(run.hand.spec.urdf) == urdf
+    assert len(run.generate(trimesh.creation.icosphere(subdivisions=2, radius=0.04), 2)) == 2
+    other = Path(__file__).parent / "fixtures" / "any_hand" / "three_finger.urdf"
+    with pytest.raises(nicag.errors.InputError, match="not the run's hand: it is"):
+        nicag.load_run(copy, hand=str(other))
+    urdf.rename(tmp_path / "moved.urdf")
+    with pytest.raises(nicag.errors.InputError, match=r"copied\.urdf, which is not there any more"):
+        nicag.load_run(copy).hand
+    assert Path(nicag.load_run(copy, hand=str(tmp_path / "moved.urdf")).hand.spec.urdf).name == "moved.urdf"
+    config["hand"] = {**config["hand"], "name": "my_hand"}
+    del config["hand"]["urdf"]
+    (copy / "config.json").write_text(json.dumps(config))
+    with pytest.raises(nicag.errors.InputError, match="'my_hand' is not a registered hand"):
+        nicag.load_run(copy).hand

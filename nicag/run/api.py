@@ -18,7 +18,7 @@ class Run:
     when the run is finished, else the last checkpoint's); `summary` its numbers (None
     while it runs)."""
 
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, hand=None):
         from nicag.jobs import read_job
 
         self.folder = Path(folder)
@@ -26,7 +26,7 @@ class Run:
         if job is None or job.get("command") != "nicag run":
             raise InputError(f"{self.folder}: not a nicag run folder (no job.json of `nicag run`)")
         self.config = json.loads((self.folder / "config.json").read_text())
-        self._hand = None
+        self._hand = None if hand is None else self._checked_hand(hand, "the hand given")
         self._model = None
 
     def __repr__(self) -> str:
@@ -44,10 +44,38 @@ class Run:
     @property
     def hand(self):
         if self._hand is None:
-            from nicag.hand import load_hand
+            record = self.config["hand"]
+            urdf = record.get("urdf")
+            if urdf is None:
+                from nicag.errors import UnknownPluginError
 
-            self._hand = load_hand(self.config["hand"]["name"])
+                try:
+                    self._hand = self._checked_hand(record["name"], f"registered hand {record['name']!r}")
+                except UnknownPluginError:
+                    raise InputError(f"{self.folder}: the run's hand {record['name']!r} is not a registered hand and "
+                                     f"the run did not record its URDF file; give the hand: "
+                                     f"load_run(folder, hand=URDF_OR_SPEC)") from None
+            elif not Path(urdf).is_file():
+                raise InputError(f"{self.folder}: the run's hand {record['name']!r} was read from {urdf}, which is "
+                                 f"not there any more; give the hand: load_run(folder, hand=URDF_OR_SPEC)")
+            else:
+                self._hand = self._checked_hand(urdf, urdf)
         return self._hand
+
+    def _checked_hand(self, hand, what: str):
+        """The Hand of `hand` (a name, URDF path, HandSpec or Hand), refused unless it is the
+        run's: the same name, joints and couplings as the run recorded."""
+        from nicag.data.storage import hand_record
+        from nicag.hand import load_hand
+
+        loaded = load_hand(hand)
+        recorded = {k: v for k, v in self.config["hand"].items() if k != "urdf"}
+        if hand_record(loaded) != recorded:
+            raise InputError(f"{self.folder}: {what} is not the run's hand: it is {loaded.spec.name!r} with "
+                             f"{loaded.spec.dof} joints, the run's is {recorded['name']!r} with {recorded['dof']}"
+                             + ("" if loaded.spec.name != recorded["name"] or loaded.spec.dof != recorded["dof"]
+                                else " (its joint names or couplings differ)"))
+        return loaded
 
     @property
     def model(self):
@@ -154,6 +182,8 @@ class Run:
         return evaluate_grasps(self.hand, obj, grasps)
 
 
-def load_run(folder: str | Path) -> Run:
-    """The `nicag run` in `folder` (finished or running)."""
-    return Run(folder)
+def load_run(folder: str | Path, hand=None) -> Run:
+    """The `nicag run` in `folder` (finished or running). hand: the run's hand (a name, URDF
+    path, HandSpec or Hand), checked against the run's record; by default the registered
+    hand of the run's name, or the URDF file the run read it from."""
+    return Run(folder, hand=hand)

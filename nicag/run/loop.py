@@ -61,9 +61,14 @@ class RunSetup:
     execution: object = None  # where synthesis and judging run (nicag.execution); not part of the job
 
     def options(self) -> dict:
+        from nicag import plugins
         from nicag.data.storage import hand_record
 
-        return {"hand": hand_record(self.hand), "strategy": self.strategy, "preset": self.preset.to_dict(),
+        hand = hand_record(self.hand)
+        if self.hand.spec.name not in plugins.names(plugins.HANDS):
+            # a hand given as a URDF file: where to find it again (`load_run`)
+            hand["urdf"] = str(Path(self.hand.spec.urdf).resolve())
+        return {"hand": hand, "strategy": self.strategy, "preset": self.preset.to_dict(),
                 "seed": self.seed, "threshold": self.threshold, "max_requeues": self.max_requeues,
                 "objects": [o.name for o in self.objects], "objects_kept": self.limit,
                 "unseen": [o.name for o in self.unseen]}
