@@ -335,6 +335,12 @@ def test_a_run_records_the_urdf_file_of_a_hand_given_as_one_and_not_of_a_registe
     assert given.options()["hand"]["urdf"] == str(urdf.resolve())
     registered = prepare(objects="household/sphere_00", unseen="none", preset="tiny", workers=1)
     assert "urdf" not in registered.options()["hand"]
+    # an edited copy that keeps the registered hand's name is still a file of its own
+    same_name = tmp_path / "dlr_copy.urdf"
+    same_name.write_text(urdf.read_text().replace('<robot name="my_hand"', '<robot name="dlr_hit2"', 1))
+    copied = prepare(hand=str(same_name), objects="household/sphere_00", unseen="none", preset="tiny", workers=1)
+    assert copied.options()["hand"]["name"] == "dlr_hit2"
+    assert copied.options()["hand"]["urdf"] == str(same_name.resolve())
 
 
 @pytest.mark.slow

@@ -72,9 +72,8 @@ class Run:
         recorded = {k: v for k, v in self.config["hand"].items() if k != "urdf"}
         if hand_record(loaded) != recorded:
             raise InputError(f"{self.folder}: {what} is not the run's hand: it is {loaded.spec.name!r} with "
-                             f"{loaded.spec.dof} joints, the run's is {recorded['name']!r} with {recorded['dof']}"
-                             + ("" if loaded.spec.name != recorded["name"] or loaded.spec.dof != recorded["dof"]
-                                else " (its joint names or couplings differ)"))
+                             f"{loaded.spec.dof} joints, the run's is {recorded['name']!r} with {recorded['dof']} "
+                             f"(name, joint names and couplings must all match)")
         return loaded
 
     @property
@@ -128,14 +127,14 @@ class Run:
 
         if isinstance(mesh_or_cloud, (str, Path)):  # refined in the centred object's frame, then moved back
             obj = load_object(str(mesh_or_cloud))
-            shift = torch.tensor(grasp_frame_origin(mesh_or_cloud, obj), dtype=torch.float64)
+            shift = grasp_frame_origin(mesh_or_cloud, obj)
 
             def centred(m):
                 grasps = draw(m)
-                return Grasp(grasps.t - shift.to(grasps.t.dtype), grasps.q, grasps.theta)
+                return Grasp(grasps.t - grasps.t.new_tensor(shift), grasps.q, grasps.theta)
 
             moved = refine_drawn(self.hand, obj, centred, n, candidates=candidates, steps=steps, seed=seed)
-            return Grasp(moved.t + shift.to(moved.t.dtype), moved.q, moved.theta)
+            return Grasp(moved.t + moved.t.new_tensor(shift), moved.q, moved.theta)
         return refine_drawn(self.hand, as_object(mesh_or_cloud), draw, n, candidates=candidates, steps=steps, seed=seed)
 
     def _generate(self, mesh_or_cloud, n: int, seed: int):

@@ -65,9 +65,13 @@ class RunSetup:
         from nicag.data.storage import hand_record
 
         hand = hand_record(self.hand)
-        if self.hand.spec.name not in plugins.names(plugins.HANDS):
-            # a hand given as a URDF file: where to find it again (`load_run`)
-            hand["urdf"] = str(Path(self.hand.spec.urdf).resolve())
+        urdf = Path(self.hand.spec.urdf).resolve()
+        name = self.hand.spec.name
+        registered = name in plugins.names(plugins.HANDS) and Path(plugins.load(plugins.HANDS, name).urdf).resolve()
+        if registered != urdf:
+            # a hand given as a URDF file (an edited copy of a registered one too): where
+            # to find it again (`load_run`)
+            hand["urdf"] = str(urdf)
         return {"hand": hand, "strategy": self.strategy, "preset": self.preset.to_dict(),
                 "seed": self.seed, "threshold": self.threshold, "max_requeues": self.max_requeues,
                 "objects": [o.name for o in self.objects], "objects_kept": self.limit,

@@ -187,13 +187,14 @@ def _grasp_pictures(out: Path, state: dict, setup, say) -> list[tuple[str, Path]
             def draw(m, obj=objects[name]):
                 return generate_grasps(model, obj, n=m, seed=setup.seed)
 
-            grasps = draw(setup.preset.judge_grasps)
             if setup.preset.refine_steps:
                 from nicag.refine import refine_drawn
 
                 grasps = refine_drawn(setup.hand, objects[name], draw, setup.preset.judge_grasps,
                                       candidates=setup.preset.refine_candidates, steps=setup.preset.refine_steps,
                                       seed=setup.seed)
+            else:
+                grasps = draw(setup.preset.judge_grasps)
             split = "unseen" if name in final["unseen"] else "seen"
             file = out / PICTURES / f"grasps_{_short(name).replace('/', '_')}.png"
             render_grasps(setup.hand, objects[name], grasps[:min(8, len(grasps))], file, cols=4, simulate=True)
