@@ -170,6 +170,8 @@ def main() -> None:
         files = {obj.name: f for obj, f in zip(splits["scans"], paths)}
     from nicag.refine import REFINE_CANDIDATES
 
+    if args.candidates is not None and args.candidates < 1:
+        parser.error(f"--candidates must be 1 or more, got {args.candidates}")
     candidates = args.candidates or REFINE_CANDIDATES
     out = Path(args.out)
     for name in args.configs:
