@@ -148,6 +148,8 @@ def main() -> None:
     parser.add_argument("--candidates", type=int, help="grasps refined for each refined grasp kept "
                         "(default nicag.refine.REFINE_CANDIDATES; 1: the own grasps themselves)")
     args = parser.parse_args()
+    if args.candidates is not None and args.candidates < 1:
+        parser.error(f"--candidates must be 1 or more, got {args.candidates}")
 
     from nicag.data.storage import open_dataset
     from nicag.objects import load_object_set
@@ -170,8 +172,6 @@ def main() -> None:
         files = {obj.name: f for obj, f in zip(splits["scans"], paths)}
     from nicag.refine import REFINE_CANDIDATES
 
-    if args.candidates is not None and args.candidates < 1:
-        parser.error(f"--candidates must be 1 or more, got {args.candidates}")
     candidates = args.candidates or REFINE_CANDIDATES
     out = Path(args.out)
     for name in args.configs:
