@@ -5,6 +5,7 @@ dataset, every model judged the same way, side by side in one run.
                                        [-n 10] [--unseen 8] [--epochs E] [--seed 0]
                                        [--rows own refined ...] [--splits seen unseen scans]
                                        [--scans DIR] [--oversample K] [--temperature T]
+                                       [--candidates K] [--refine-steps N]
 
 Each configuration trains the IID-Offline model (`nicag train`'s quick preset: the union
 of the dataset's train splits, validation on the union of its val splits) with the
@@ -92,15 +93,16 @@ ROWS = ("own", "every draw", "refined", "random wrist refined")
 
 
 def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None, oversample=None, temperature=1.0,
-          candidates=1):
+          candidates=1, refine_steps=None):
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps, summarize
     from nicag.grasp import Grasp
     from nicag.model.generate import generate_grasps
-    from nicag.refine import refine_drawn
+    from nicag.refine import REFINE_STEPS, refine_drawn
 
     from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
     drawing = {"oversample": oversample or DEFAULT_OVERSAMPLE, "temperature": temperature}
+    steps = refine_steps or REFINE_STEPS
     judged = {name: [] for name in rows}
     for k, obj in enumerate(objects):
         def draw(m, obj=obj, k=k):
@@ -118,18 +120,19 @@ def judge(model, hand, objects, n, seed, sim_config, rows=ROWS, files=None, over
             draws = generate_grasps(model, obj, n=n, seed=seed + k, oversample=1, temperature=temperature)
             judged["every draw"].append(evaluate_grasps(hand, obj, draws, sim_config=sim_config))
         if "refined" in judged:
-            refined = refine_drawn(hand, obj, draw, n, candidates=candidates, seed=seed + k)
+            refined = refine_drawn(hand, obj, draw, n, candidates=candidates, seed=seed + k, steps=steps)
             judged["refined"].append(evaluate_grasps(hand, obj, refined, sim_config=sim_config))
         if "random wrist refined" in judged:
             wrists = refine_drawn(hand, obj, lambda m, obj=obj, k=k: random_wrist_grasps(hand, obj, m, seed=seed + k),
-                                  n, candidates=candidates, seed=seed + k)
+                                  n, candidates=candidates, seed=seed + k, steps=steps)
             judged["random wrist refined"].append(evaluate_grasps(hand, obj, wrists, sim_config=sim_config))
     return {name: summarize(q) for name, q in judged.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", required=True)
+    parser.add_argument("--data", default=None, metavar="DIR|NAME",
+                        help="a dataset folder or a standard dataset's name (default: household-300-v1, shipped)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--configs", nargs="+", default=["off", "default"], choices=list(CONFIGS))
     parser.add_argument("-n", type=int, default=10, help="grasps per object")
@@ -147,16 +150,21 @@ def main() -> None:
     parser.add_argument("--temperature", type=float, default=1.0, help="the prior's scale for the draws")
     parser.add_argument("--candidates", type=int, help="grasps refined for each refined grasp kept "
                         "(default nicag.refine.REFINE_CANDIDATES; 1: the own grasps themselves)")
+    parser.add_argument("--refine-steps", type=int, help="annealing steps of each refinement "
+                        "(default nicag.refine.REFINE_STEPS)")
     args = parser.parse_args()
     if args.candidates is not None and args.candidates < 1:
         parser.error(f"--candidates must be 1 or more, got {args.candidates}")
+    if args.refine_steps is not None and args.refine_steps < 1:
+        parser.error(f"--refine-steps must be 1 or more, got {args.refine_steps}")
 
+    from nicag.data.standard import resolve_data
     from nicag.data.storage import open_dataset
     from nicag.objects import load_object_set
     from nicag.sim import with_rules
     from nicag.train import best_record
 
-    dataset = open_dataset(args.data)
+    dataset = open_dataset(resolve_data(args.data))
     sim_config = with_rules(dataset.sim_config(), "headline")
     hand = dataset.hand()
     seen = [dataset.experience(name).object() for name in dataset.order]
@@ -170,7 +178,7 @@ def main() -> None:
         paths = sorted(str(f) for f in Path(args.scans).iterdir() if f.suffix.lower() in MESH_SUFFIXES)
         splits["scans"] = [load_object(f) for f in paths]
         files = {obj.name: f for obj, f in zip(splits["scans"], paths)}
-    from nicag.refine import REFINE_CANDIDATES
+    from nicag.refine import REFINE_CANDIDATES, REFINE_STEPS
 
     candidates = args.candidates or REFINE_CANDIDATES
     out = Path(args.out)
@@ -186,17 +194,19 @@ def main() -> None:
             for split in args.splits:
                 if split in splits:
                     line[split] = judge(model, hand, splits[split], args.n, args.seed, sim_config, args.rows, files,
-                                        args.oversample, args.temperature, candidates)
+                                        args.oversample, args.temperature, candidates, args.refine_steps)
         line["seconds"] = time.perf_counter() - start
         judged = "_".join(sorted(k for k in splits if k in line))
         from nicag.model.cvae import DEFAULT_OVERSAMPLE
 
         line["drawing"] = {"oversample": args.oversample or DEFAULT_OVERSAMPLE, "temperature": args.temperature,
-                           "refine_candidates": candidates}
+                           "refine_candidates": candidates, "refine_steps": args.refine_steps or REFINE_STEPS}
         if args.oversample or args.temperature != 1.0:
             judged += f"_o{args.oversample or 'default'}_t{args.temperature:g}"
         if candidates != REFINE_CANDIDATES:
             judged += f"_c{candidates}"
+        if (args.refine_steps or REFINE_STEPS) != REFINE_STEPS:
+            judged += f"_s{args.refine_steps}"
         (out / name / f"result_{judged}.json").write_text(json.dumps(line, indent=1))
         print(f"== {name}: {len(history)} epochs, best {best['epoch']}, val L {best['val_total']:.1f} "
               f"(baseline {best['val_baseline']:.1f}, at mean grasp: {best['at_mean_grasp']})", flush=True)

@@ -7,7 +7,8 @@ own grasps and with random wrist poses around each object.
     python benchmarks/quality.py --data DATA --run RUN [--unseen 8] [-n 20] [--oversample K] [--test headline|paper]
                                  [--render DIR]
 
-DATA is a dataset folder (`nicag data make`), RUN a run folder of `nicag train` on it.
+DATA is a dataset folder (`nicag data make`) or a standard dataset's name (default
+household-300-v1, `nicag data standard`), RUN a run folder of `nicag train` on it.
 With --render, the generated grasps of the first few seen and unseen objects are drawn
 after simulation, each captioned with its verdict, into DIR/<seen|unseen>_<object>.png.
 "generated" grasps are drawn as `nicag generate` draws them (K codes per grasp, the most
@@ -57,7 +58,8 @@ def wrist_spread_cm(grasps) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", required=True)
+    parser.add_argument("--data", default=None, metavar="DIR|NAME",
+                        help="a dataset folder or a standard dataset's name (default: household-300-v1, shipped)")
     parser.add_argument("--run", required=True)
     parser.add_argument("--unseen", type=int, default=8, help="adversarial objects to test on")
     parser.add_argument("-n", type=int, default=20, help="grasps per object (the paper: 20)")
@@ -72,13 +74,14 @@ def main() -> None:
     parser.add_argument("--render-grasps", type=int, default=8, help="grasps per object to draw")
     args = parser.parse_args()
 
+    from nicag.data.standard import resolve_data
     from nicag.data.storage import open_dataset
     from nicag.objects import load_object_set
 
     start = time.perf_counter()
     from nicag.sim import with_rules
 
-    dataset = open_dataset(args.data)
+    dataset = open_dataset(resolve_data(args.data))
     # every row is judged here by one test, the dataset's scene with the chosen test's rules
     sim_config = with_rules(dataset.sim_config(), args.test)
     made = (dataset.success_test() or {}).get("preset", "an unrecorded test")

@@ -47,6 +47,20 @@ def test_experience_round_trip_is_bit_identical(dlr, tmp_path):
     assert np.array_equal(back.mesh_vertices, e.mesh_vertices) and np.array_equal(back.mesh_faces, e.mesh_faces)
 
 
+def test_the_same_experience_written_twice_gives_the_same_bytes(dlr, tmp_path, monkeypatch):
+    # a remade dataset is checked against its manifest's sha256s: no time may enter the bytes
+    import time as time_module
+
+    e = fake_experience(dlr, m=9)
+    first = write_experience(tmp_path / "a.npz", e)
+    real_time = time_module.time
+    monkeypatch.setattr(time_module, "time", lambda: real_time() + 3 * 86400)  # three days later
+    second = write_experience(tmp_path / "b.npz", e)
+    assert first == second and (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    with np.load(tmp_path / "b.npz") as plain:  # numpy's own reader takes it as an .npz
+        assert np.array_equal(plain["theta"], e.grasps.theta.numpy()) and plain["points"].dtype == np.float32
+
+
 def test_dataset_reads_lazily_in_stream_order(dlr, tmp_path):
     experiences = [fake_experience(dlr, f"test/o{k}", seed=k) for k in range(3)]
     make_dataset_dir(tmp_path, dlr, experiences)

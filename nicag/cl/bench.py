@@ -104,6 +104,8 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
               execution=None, progress: bool = True, restart: bool = False, say: Callable[[str], None] | None = None) -> dict:
     """Run (or finish) a bench into `out_dir`; returns {"cells": [results], "files": [paths]}.
 
+    data_dir: a dataset folder, a standard dataset's name, or None for the default standard
+    dataset (nicag.data.standard, household-300-v1).
     params: {method: {parameter: value}} overrides of the strategies' defaults (part of the
     job: a folder holds one setting). workers: cells run in that many processes (or Ray
     tasks) at once (None: every core, or every CPU of the Ray cluster); execution: where
@@ -112,10 +114,12 @@ def run_bench(data_dir, out_dir, preset: str = "quick", methods=None, buffers=No
     job on it is refused (FolderInUseError) naming this one.
     """
     from nicag import plugins
+    from nicag.data.standard import resolve_data
     from nicag.data.storage import open_dataset
     from nicag.jobs import Job, claim_folder, input_record
 
     say = say or (lambda message: None)
+    data_dir = resolve_data(data_dir)
     base = bench_preset(preset)
     methods = tuple(methods or base.methods)
     for m in methods:

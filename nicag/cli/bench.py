@@ -45,7 +45,9 @@ def add_parser(sub) -> None:
                        description="Train every method through the dataset's stream at each buffer size, seed and "
                                    "object order; write loss matrices, tables shaped like the paper's Tables 2-5 "
                                    "and curves like its Figures 4-7.")
-    p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder made by `nicag data make`")
+    p.add_argument("--data", metavar="DIR|NAME",
+                   help="a dataset folder made by `nicag data make`, or a standard dataset's name (default: "
+                        "household-300-v1, shipped with nicag; see `nicag data standard`)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="bench folder: job.json, cells/<cell>/, tables, figures; a rerun skips finished cells")
     p.add_argument("--preset", choices=tuple(BENCH_PRESETS), default="quick",

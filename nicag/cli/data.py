@@ -1,4 +1,4 @@
-"""`nicag data make|info|validate|show|import`."""
+"""`nicag data make|info|validate|show|import|standard`."""
 
 from __future__ import annotations
 
@@ -69,6 +69,16 @@ def add_parser(sub) -> None:
     importer.add_argument("--points", type=count, default=1024, help="points per object cloud (default 1024)")
     importer.add_argument("--seed", type=int, default=0, help="seed of clouds and splits (default 0)")
     importer.set_defaults(run=run_import)
+
+    standard = actions.add_parser("standard", help="the datasets that ship with nicag: where they are, "
+                                                   "and remake one bit for bit")
+    standard.add_argument("name", nargs="?", help="a standard dataset (default: all of them)")
+    standard.add_argument("--remake", metavar="DIR", help="make the dataset again in DIR from its recipe and "
+                                                          "compare it with the shipped one file by file")
+    standard.add_argument("--check", metavar="DIR", help="compare the dataset in DIR with the shipped one")
+    standard.add_argument("--workers", type=count, metavar="N", help="processes for --remake (default: every core)")
+    standard.add_argument("--quiet", action="store_true", help="no progress bar")
+    standard.set_defaults(run=run_standard)
 
 
 def run_make(args) -> int:
@@ -173,4 +183,41 @@ def run_import(args) -> int:
                             points=args.points, seed=args.seed, fix_couplings=args.fix_couplings)
     summary = dataset.summary()
     print(f"{dataset.path}: {summary['experiences']} experiences, {summary['grasps']} grasps")
+    return 0
+
+
+def run_standard(args) -> int:
+    from nicag.data.standard import (
+        DEFAULT_STANDARD, STANDARD_DATASETS, compare_with_standard, remake_standard, standard_dataset, standard_path)
+    from nicag.data.storage import open_dataset
+    from nicag.errors import InputError
+
+    if args.remake and args.check:
+        raise InputError("give --remake DIR or --check DIR, not both")
+    if args.remake or args.check:
+        name = standard_dataset(args.name or DEFAULT_STANDARD).name
+        if args.remake:
+            problems = remake_standard(name, args.remake, workers=args.workers, progress=not args.quiet)
+        else:
+            problems = compare_with_standard(args.check, name)
+        folder = args.remake or args.check
+        if problems:
+            for problem in problems:
+                print(problem)
+            print(f"{folder}: {len(problems)} difference(s) from the standard dataset {name}", file=sys.stderr)
+            return 1
+        count = len(open_dataset(standard_path(name), verify=False).order)
+        print(f"{folder}: the same as the standard dataset {name}, bit for bit ({count} experience files)")
+        return 0
+    for name in [standard_dataset(args.name).name] if args.name else list(STANDARD_DATASETS):
+        standard = STANDARD_DATASETS[name]
+        dataset = open_dataset(standard_path(name), verify=False)
+        summary = dataset.summary()
+        default = " (the default of nicag bench)" if name == DEFAULT_STANDARD else ""
+        print(f"{name}{default}: {standard.about}")
+        print(f"  folder   {dataset.path}")
+        print(f"  contents {summary['experiences']} experiences, {summary['grasps']} grasps, hand {dataset.hand_name}, "
+              f"sha256 {dataset.digest()}")
+        print(f"  made by  {standard.command()}")
+        print(f"  remake   nicag data standard {name} --remake DIR")
     return 0

@@ -1,0 +1,1 @@
+"""Grasp datasets that ship with nicag, one folder each (nicag.data.standard)."""
