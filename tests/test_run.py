@@ -156,6 +156,25 @@ def test_load_run_generates_and_judges_grasps_in_the_frame_of_a_users_mesh(finis
         run.generate(np.asarray(moved.sample(500)), 2, refine=True)
 
 
+def test_load_run_takes_its_unseen_objects_by_name_as_the_run_judged_them(finished_run):
+    import nicag
+    from nicag.model.generate import generate_grasps
+    from nicag.objects import load_object, load_object_set
+
+    out, _ = finished_run
+    run = nicag.load_run(out)
+    name = "adversarial/c0_d0"  # the run's unseen object, made from the adversarial set of seed 1
+    judged = load_object_set("adversarial", n=1, seed=1)[name]
+    other = load_object(name)  # seed 0: another shape of the same name
+    assert abs(judged.mesh.volume - other.mesh.volume) > 1e-6
+    by_name, by_object = run.generate(name, 3, seed=4), generate_grasps(run.model, judged, n=3, seed=4)
+    assert torch.equal(by_name.t, by_object.t) and torch.equal(by_name.theta, by_object.theta)
+    named, given = run.evaluate(name, by_name), run.evaluate(judged, by_name)
+    assert named.penetration_depth_cm == given.penetration_depth_cm
+    assert named.penetration_volume_cm3 == given.penetration_volume_cm3
+    assert named.object_name == given.object_name == name
+
+
 # ---- bad input: one line naming the problem, exit 1, nothing written --------------------------------------
 def _refused(args, capsys, *expected):
     assert main(["run", "--quiet", *args]) == 1

@@ -114,7 +114,7 @@ class Run:
             return self._generate(mesh_or_cloud, n, seed)
         if isinstance(mesh_or_cloud, (np.ndarray, torch.Tensor)):
             raise InputError("refinement needs the object's mesh, not only a point cloud")
-        from nicag.objects import as_object, grasp_frame_origin, load_object
+        from nicag.objects import as_object, grasp_frame_origin
         from nicag.refine import REFINE_CANDIDATES, REFINE_STEPS, refine_drawn
 
         preset = self.config["preset"]
@@ -126,7 +126,7 @@ class Run:
             return self._generate(mesh_or_cloud, m, seed)
 
         if isinstance(mesh_or_cloud, (str, Path)):  # refined in the centred object's frame, then moved back
-            obj = load_object(str(mesh_or_cloud))
+            obj = self._named_object(mesh_or_cloud)
             shift = grasp_frame_origin(mesh_or_cloud, obj)
 
             def centred(m):
@@ -159,13 +159,27 @@ class Run:
             return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
         from nicag.model.generate import generate_grasps
 
+        if isinstance(mesh_or_cloud, (str, Path)) and str(mesh_or_cloud) in self.config.get("unseen", []):
+            mesh_or_cloud = self._named_object(mesh_or_cloud)  # a procedural object: its frame is its own
         return generate_grasps(self.model, mesh_or_cloud, n=n, seed=seed)
+
+    def _named_object(self, mesh):
+        """The GraspObject of a mesh file or object name. The run's unseen objects are the
+        ones it judged: an adversarial name is made with the run's UNSEEN_SEED, not seed 0,
+        whose object of the same name is another shape."""
+        from nicag.objects import load_object
+        from nicag.run.inputs import UNSEEN_SEED
+
+        name = str(mesh)
+        if name in self.config.get("unseen", []) and name.startswith("adversarial/"):
+            return load_object(name, seed=UNSEEN_SEED)
+        return load_object(name)
 
     def evaluate(self, mesh, grasps):
         """The headline success test and the penetration metrics of `grasps` on `mesh`
         (grasps in the mesh's own frame): a nicag.evaluate.GraspQuality."""
         from nicag.evaluate import evaluate_grasps
-        from nicag.objects import as_object, grasp_frame_origin, load_object
+        from nicag.objects import as_object, grasp_frame_origin
 
         if not isinstance(grasps, Grasp):
             raise InputError(f"grasps must be a nicag.Grasp, got {type(grasps).__name__}")
@@ -173,7 +187,7 @@ class Run:
             raise InputError(f"grasps have {grasps.dof} joint angles; hand {self.hand.spec.name!r} has "
                              f"{self.hand.spec.dof}")
         if isinstance(mesh, (str, Path)):
-            obj = load_object(str(mesh))
+            obj = self._named_object(mesh)
             offset = grasp_frame_origin(mesh, obj)
             grasps = Grasp(grasps.t - torch.tensor(offset, dtype=grasps.t.dtype), grasps.q, grasps.theta)
         else:
