@@ -51,7 +51,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR",
                    help="bench folder: job.json, cells/<cell>/, tables, figures; a rerun skips finished cells")
     p.add_argument("--preset", choices=tuple(BENCH_PRESETS), default="quick",
-                   help="grid and training settings: quick (this CPU: 16 cells; 10 of them took 44 minutes on 2 cores before the 600-step floor, which costs about 1.4x) or paper; default quick")
+                   help="grid and training settings: quick (this CPU: 16 cells; on the 100-grasp quick stream 10 of them took 44 minutes on 2 cores before the 600-step floor, which costs about 1.4x; on the standard stream a cell takes 12-14 minutes, two at a time) or paper; default quick")
     p.add_argument("--methods", type=_names, metavar="A,B",
                    help=f"strategies to run (registered names; default the preset's: {','.join(METHODS)})")
     p.add_argument("--buffers", type=_int_list, metavar="N,M", help="buffer sizes in grasps (default: the preset's)")
