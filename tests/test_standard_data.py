@@ -84,6 +84,11 @@ def test_the_cli_lists_checks_and_refuses(copy, capsys):
     assert "1 difference(s)" in capsys.readouterr().err
     assert main(["data", "standard", "nope"]) != 0
     assert "unknown standard dataset 'nope'" in capsys.readouterr().err
+    # the other data commands take the name where they take a folder
+    assert main(["data", "info", DEFAULT_STANDARD]) == 0
+    assert "experiences   12; grasps 3600 (train 2160, val 720, test 720)" in capsys.readouterr().out
+    assert main(["data", "validate", DEFAULT_STANDARD]) == 0
+    assert capsys.readouterr().out.strip() == f"{DEFAULT_STANDARD}: ok"
 
 
 @pytest.mark.slow

@@ -43,15 +43,15 @@ def add_parser(sub) -> None:
     make.set_defaults(run=run_make)
 
     info = actions.add_parser("info", help="hand, sizes, splits and per-object synthesis figures of a dataset")
-    info.add_argument("dir", help="the dataset folder")
+    info.add_argument("dir", help="the dataset folder, or a standard dataset's name (`nicag data standard`)")
     info.set_defaults(run=run_info)
 
     validate = actions.add_parser("validate", help="check every file of a dataset; exit 1 listing the problems")
-    validate.add_argument("dir", help="the dataset folder")
+    validate.add_argument("dir", help="the dataset folder, or a standard dataset's name")
     validate.set_defaults(run=run_validate)
 
     show = actions.add_parser("show", help="draw a sample of one object's grasps into a PNG")
-    show.add_argument("dir", help="the dataset folder")
+    show.add_argument("dir", help="the dataset folder, or a standard dataset's name")
     show.add_argument("object", help="an object name in the dataset (see `nicag data info`)")
     show.add_argument("--out", metavar="PNG", help="picture path (default: <object>.png here)")
     show.add_argument("-n", type=int, default=8, help="grasps to draw (default 8)")
@@ -108,9 +108,10 @@ def run_make(args) -> int:
 
 
 def run_info(args) -> int:
+    from nicag.data.standard import resolve_data
     from nicag.data.storage import open_dataset
 
-    dataset = open_dataset(args.dir, verify=False)
+    dataset = open_dataset(resolve_data(args.dir), verify=False)
     m = dataset.manifest
     summary = dataset.summary()
     splits = summary["splits"]
@@ -141,9 +142,10 @@ def run_info(args) -> int:
 
 
 def run_validate(args) -> int:
+    from nicag.data.standard import resolve_data
     from nicag.data.storage import validate_dataset
 
-    problems = validate_dataset(args.dir)
+    problems = validate_dataset(resolve_data(args.dir))
     if problems:
         for problem in problems:
             print(problem)
@@ -157,13 +159,14 @@ def run_show(args) -> int:
     import numpy as np
     import torch
 
+    from nicag.data.standard import resolve_data
     from nicag.data.storage import experience_file_name, open_dataset
     from nicag.errors import InputError
     from nicag.sim import render_grasps
 
     if args.n < 1:
         raise InputError("-n must be at least 1")
-    dataset = open_dataset(args.dir)
+    dataset = open_dataset(resolve_data(args.dir))
     experience = dataset.experience(args.object)
     index = experience.indices(args.split) if args.split else np.arange(len(experience))
     if len(index) == 0:

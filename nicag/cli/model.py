@@ -9,7 +9,9 @@ def add_parser(sub) -> None:
     from nicag.cli.options import add_mesh_scale_options, count
 
     train = sub.add_parser("train", help="train the grasp model IID-Offline on a dataset (resumable)")
-    train.add_argument("--data", required=True, metavar="DIR", help="a dataset folder made by `nicag data make`")
+    train.add_argument("--data", required=True, metavar="DIR|NAME",
+                       help="a dataset folder made by `nicag data make`, or a standard dataset's name "
+                            "(household-300-v1, `nicag data standard`)")
     train.add_argument("--out", required=True, metavar="RUN",
                        help="run folder: job.json, model.pt, log.jsonl, loss.png, summary.json; an existing run "
                             "continues only with the same --data, --preset, --epochs and --seed")
@@ -39,8 +41,10 @@ def add_parser(sub) -> None:
 def run_train(args) -> int:
     from pathlib import Path
 
+    from nicag.data.standard import resolve_data
     from nicag_plugins.offline import train_offline
 
+    args.data = resolve_data(args.data)
     finished = (Path(args.out) / "summary.json").is_file()
     summary = train_offline(args.data, args.out, preset=args.preset, epochs=args.epochs, seed=args.seed,
                             restart=args.restart, log=lambda message: print(message, file=sys.stderr))
