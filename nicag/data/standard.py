@@ -6,8 +6,9 @@ fresh machine should spend before it starts. The standard datasets ship the resu
 `nicag_datasets` package (the repository's `datasets/` folder), one folder each, with the
 manifest that `nicag data make` wrote: the recipe, the success test and every experience
 file's sha256. Synthesis is seeded object by object and runs on one thread per object, so
-`remake_standard` gives the same files on any machine with the same package versions, and
-says which differ when they do not.
+`remake_standard` gives the same files again (checked on this project's machine); another
+CPU or other versions of torch, MuJoCo or numpy may change the last bits of some grasps,
+and it then says which files differ.
 
     from nicag.data.standard import standard_path, remake_standard
     dataset = open_dataset(standard_path())            # the default, household-300-v1
