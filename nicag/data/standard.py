@@ -17,7 +17,6 @@ and it then says which files differ.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,13 +85,11 @@ def compare_with_standard(folder: str | Path, name: str = DEFAULT_STANDARD) -> l
     order, the objects kept and skipped, and each experience file's sha256 (as recorded in
     both manifests and as read from `folder`'s files). [] when they are the same, bit for bit."""
     from nicag.checksum import sha256_file
+    from nicag.data.storage import read_manifest
 
     folder = Path(folder)
-    shipped = json.loads((standard_path(name) / "manifest.json").read_text())
-    try:
-        made = json.loads((folder / "manifest.json").read_text())
-    except (OSError, ValueError) as error:
-        raise InputError(f"{folder}: no readable dataset manifest ({error})") from None
+    shipped = read_manifest(standard_path(name))
+    made = read_manifest(folder)  # a DatasetError names a missing folder or a bad manifest
     problems = []
     if made.get("order") != shipped.get("order"):
         problems.append(f"stream order differs: {made.get('order')} against the standard's {shipped.get('order')}")

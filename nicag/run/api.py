@@ -159,21 +159,31 @@ class Run:
             return Grasp(grasps.t + torch.tensor(centre, dtype=grasps.t.dtype), grasps.q, grasps.theta)
         from nicag.model.generate import generate_grasps
 
-        if isinstance(mesh_or_cloud, (str, Path)) and str(mesh_or_cloud) in self.config.get("unseen", []):
-            mesh_or_cloud = self._named_object(mesh_or_cloud)  # a procedural object: its frame is its own
+        if isinstance(mesh_or_cloud, (str, Path)):
+            # a name of the run's unseen objects: the shape it judged (a mesh file keeps its path,
+            # and with it its own frame)
+            judged = self._judged_object(mesh_or_cloud)
+            mesh_or_cloud = mesh_or_cloud if judged is None else judged
         return generate_grasps(self.model, mesh_or_cloud, n=n, seed=seed)
 
-    def _named_object(self, mesh):
-        """The GraspObject of a mesh file or object name. The run's unseen objects are the
-        ones it judged: an adversarial name is made with the run's UNSEEN_SEED, not seed 0,
+    def _judged_object(self, name):
+        """The GraspObject the run judged as its unseen object `name`, or None for any other
+        name or file: an adversarial name is made with the run's UNSEEN_SEED, not seed 0,
         whose object of the same name is another shape."""
         from nicag.objects import load_object
         from nicag.run.inputs import UNSEEN_SEED
 
-        name = str(mesh)
+        name = str(name)
         if name in self.config.get("unseen", []) and name.startswith("adversarial/"):
             return load_object(name, seed=UNSEEN_SEED)
-        return load_object(name)
+        return None
+
+    def _named_object(self, mesh):
+        """The GraspObject of a mesh file or object name, the run's unseen ones as it judged them."""
+        from nicag.objects import load_object
+
+        judged = self._judged_object(mesh)
+        return load_object(str(mesh)) if judged is None else judged
 
     def evaluate(self, mesh, grasps):
         """The headline success test and the penetration metrics of `grasps` on `mesh`
