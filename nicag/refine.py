@@ -15,6 +15,13 @@ refinement are returned (no simulation chooses them). Callers that report refine
 draw `REFINE_CANDIDATES` grasps for each one they keep: on the quick stream's IID-Offline
 model, 8 candidates a kept grasp held 81.7% / 60.0% on seen / unseen objects against
 72.5% / 43.8% for one (benchmarks/README.md, "refinement that chooses").
+
+No one number of steps serves every hand: the DLR/HIT hand's own grasps fail and 150 steps
+repair them (95% held on unseen objects, 80% with 10), while a public Allegro hand's own
+grasps already hold and 150 steps pull them off (27.5% against 62.5% with 10). A run
+therefore tries `REFINE_BUDGETS` on the objects it trains on and keeps the budget at which
+its refined grasps hold most often above random wrists refined the same way
+(`choose_refine_steps`); the objects it never saw have no say in the choice.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ from nicag.grasp import Grasp
 REFINE_STEPS = 150
 REFINE_STEP = 0.5  # of the synthesizer's step sizes
 REFINE_CANDIDATES = 8  # grasps refined for each one kept, where refined grasps are reported
+REFINE_BUDGETS = (10, 150)  # the numbers of steps a run chooses among on its seen objects
 
 
 def refine_grasps(hand, obj, grasps: Grasp, steps: int = REFINE_STEPS, seed: int = 0, step: float = REFINE_STEP,
@@ -89,3 +97,27 @@ def refine_drawn(hand, obj, draw, n: int, candidates: int = REFINE_CANDIDATES, *
         raise InputError(f"refinement candidates must be a positive integer, got {candidates!r}")
     grasps = draw(n * candidates)
     return refine_grasps(hand, obj, grasps, keep=n if candidates > 1 else None, **refine_options)
+
+
+def choose_refine_steps(held: dict[int, list[float]], default: int = REFINE_STEPS,
+                        floor: dict[int, list[float]] | None = None) -> int:
+    """The number of refinement steps at which refinement adds most to the model: held maps
+    each budget tried to the success rates of the model's refined grasps (one per object,
+    all on the same objects), floor (optional, the same shape) to those of random wrists
+    refined the same way. The mean of held minus floor decides: a budget at which random
+    wrists hold as well is one where refinement, not the model, makes the grasps. A tie
+    goes to `default` when it is among the tied, else to the fewest steps (the cheaper
+    refinement, and the one that moves the model's grasps least)."""
+    if not held:
+        raise InputError("choose_refine_steps needs the success rates of at least one budget")
+    tables = [held] + ([floor] if floor is not None else [])
+    counts = {len(rates) for table in tables for rates in table.values()}
+    if len(counts) != 1 or 0 in counts or (floor is not None and set(floor) != set(held)):
+        raise InputError("every budget needs a success rate for each of the same objects, "
+                         f"got {dict((k, len(v)) for k, v in held.items())}"
+                         + (f" and a floor of {dict((k, len(v)) for k, v in floor.items())}" if floor else ""))
+    means = {int(steps): float(np.mean(rates) - (np.mean(floor[steps]) if floor is not None else 0.0))
+             for steps, rates in held.items()}
+    best = max(means.values())
+    tied = sorted(steps for steps, mean in means.items() if mean >= best - 1e-12)
+    return default if default in tied else tied[0]

@@ -69,6 +69,18 @@ def test_the_run_folder_holds_checkpoints_metrics_report_and_pictures_that_agree
     assert summary["tables45"][0]["success_rate"] == pytest.approx(np.mean(rates))
     assert all("refined" in q for q in records[-1]["seen"].values())  # the tiny preset refines too
     assert "model + refinement" in (out / "report.md").read_text()
+    # the tiny preset refines 5 and 20 steps; the record keeps the number at which the seen
+    # object's refined grasps held most above random wrists refined the same way
+    for r in records:
+        name, seen_q = next(iter(r["seen"].items()))
+        floor = summary["random_wrists"][name]["refined_by_steps"]
+        margin = {int(s): q["success_rate"] - floor[s]["success_rate"] for s, q in seen_q["refined_by_steps"].items()}
+        assert set(margin) == {5, 20}
+        assert r["refine_steps"] == (20 if margin[20] >= margin[5] else 5)
+        for q in [*r["seen"].values(), *r["unseen"].values()]:
+            assert q["refined"] == q["refined_by_steps"][str(r["refine_steps"])]
+    assert summary["refine_steps"] == records[-1]["refine_steps"] and set(summary["refine_budgets"]) == {"5", "20"}
+    assert "Refinement budget" in (out / "report.md").read_text()
     for q in records[-1]["seen"].values():
         assert q["n"] == 4 and 0 <= q["success_rate"] <= q["paper_success_rate"] + 1e-9 or q["success_rate"] <= 1
     # the data files are the ones the index names, with their checksums

@@ -86,5 +86,10 @@ def run_command(args) -> int:
             print(f"  {'':<7} refined:      success {row['refined_success_rate']:.0%} (paper reading "
                   f"{row['refined_paper_success_rate']:.0%}, random wrists refined "
                   f"{row['refined_random_success_rate']:.0%}), depth {row['refined_penetration_depth_cm']:.2f} cm")
+    if result.get("refine_budgets"):
+        print(f"  refinement {result['refine_steps']} steps, chosen on the seen objects ("
+              + ", ".join(f"{steps} steps: seen {b['model_seen']:.0%}, unseen {b.get('model_unseen', float('nan')):.0%}"
+                          for steps, b in sorted(result["refine_budgets"].items(), key=lambda kv: int(kv[0])))
+              + ")")
     print(f"report: {args.out}/report.html and report.md")
     return 0

@@ -106,7 +106,8 @@ class Run:
         """n grasps (nicag.Grasp) for a mesh (trimesh.Trimesh, GraspObject, mesh file or
         object name), in that mesh's own frame; or for a point cloud ((N, 3) points on an
         object's surface, in metres), in the cloud's frame. refine: refine them on the mesh
-        instead (nicag.refine; True: the run's number of steps, an int: that many):
+        instead (nicag.refine; True: the number of steps the run chose on its seen objects,
+        else its preset's; an int: that many):
         `candidates` times n grasps are generated and refined and the n of lowest grasp
         energy returned (default the run's refine_candidates, else REFINE_CANDIDATES; 1:
         the n generated grasps refined)."""
@@ -118,7 +119,8 @@ class Run:
         from nicag.refine import REFINE_CANDIDATES, REFINE_STEPS, refine_drawn
 
         preset = self.config["preset"]
-        steps = (preset.get("refine_steps") or REFINE_STEPS) if refine is True else int(refine)
+        chosen = (self.summary or {}).get("refine_steps")
+        steps = (chosen or preset.get("refine_steps") or REFINE_STEPS) if refine is True else int(refine)
         if candidates is None:
             candidates = preset.get("refine_candidates") or REFINE_CANDIDATES
 

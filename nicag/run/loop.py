@@ -27,6 +27,7 @@ import torch
 
 from nicag.errors import InputError
 from nicag.folder_lock import folder_contents, holds_folder
+from nicag.run.budget import budget_rates, choose_budget, refined_at
 from nicag.run.presets import RunPreset, run_preset
 from nicag.train import MEAN_GRASP_SHARE, stalled
 
@@ -155,11 +156,12 @@ def _synthesize(task):
     return _run_task(task)
 
 
-def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0, refine_candidates: int = 1) -> dict:
+def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps=0, refine_candidates: int = 1) -> dict:
     """The headline test and penetration of n grasps on obj: the model's (model_blob) or,
-    with model_blob None, random wrists'; with refine_steps, also of n refined grasps
-    under "refined": `refine_candidates` times as many drawn the same way, refined, the n
-    of lowest energy kept (nicag.refine.refine_drawn)."""
+    with model_blob None, random wrists'; with refine_steps (a number of steps, or a tuple
+    of them), also of n refined grasps for each number under "refined_by_steps" (its keys
+    the numbers as text) and the first under "refined": `refine_candidates` times as many
+    drawn the same way, refined, the n of lowest energy kept (nicag.refine.refine_drawn)."""
     import io
 
     from nicag.evaluate import evaluate_grasps, random_wrist_grasps
@@ -181,11 +183,18 @@ def _judge(hand_spec, model_blob, obj, n: int, seed: int, refine_steps: int = 0,
         def draw(m):
             return generate_grasps(model, obj, n=m, seed=seed)
     out = evaluate_grasps(hand, obj, draw(n)).to_dict()
-    if refine_steps:
+    budgets = (refine_steps,) if isinstance(refine_steps, int) else tuple(refine_steps)
+    budgets = tuple(b for b in budgets if b)
+    if budgets:
         from nicag.refine import refine_drawn
 
-        refined = refine_drawn(hand, obj, draw, n, candidates=refine_candidates, steps=refine_steps, seed=seed)
-        out["refined"] = evaluate_grasps(hand, obj, refined).to_dict()
+        drawn = draw(n * refine_candidates)  # the same candidates for every budget
+        out["refined_by_steps"] = {
+            str(steps): evaluate_grasps(hand, obj, refine_drawn(hand, obj, lambda m: drawn, n,
+                                                                candidates=refine_candidates, steps=steps,
+                                                                seed=seed)).to_dict()
+            for steps in budgets}
+        out["refined"] = out["refined_by_steps"][str(budgets[0])]
     return out
 
 
@@ -382,7 +391,7 @@ class ClosedLoop:
         objects = self.objects_by_name()
         p = self.setup.preset
         futures = {n: self.pool.submit(_judge, self.hand.spec, model_blob, objects[n], p.judge_grasps, self.setup.seed,
-                                       p.refine_steps, p.refine_candidates)
+                                       p.refine_choices(), p.refine_candidates)
                    for n in names}
         out = {}
         with tqdm(total=len(names), desc=desc, unit="object", disable=not self.progress, dynamic_ncols=True) as bar:
@@ -500,6 +509,16 @@ class ClosedLoop:
         seen = list(dict.fromkeys(e["object"] for e in state["experiences"]))
         collapse = self._collapse_warning(model, stream)
         judged = self.judge(seen + [o.name for o in setup.unseen], blob, f"judge {k + 1}/{total}")
+        # the refinement budget is chosen on the objects trained on; the unseen ones follow it
+        budget = choose_budget({n: judged[n] for n in seen}, setup.preset.refine_steps, state["baseline"])
+        judged = refined_at(judged, budget)
+        if budget is not None and budget != state.get("refine_steps", setup.preset.refine_steps):
+            floor = budget_rates(state["baseline"] or {}, seen)
+            self.say(f"refinement: {budget} steps from now on; on the seen objects refined grasps held "
+                     + ", ".join(f"{rate:.0%} at {steps} steps (random wrists {floor.get(steps, float('nan')):.0%})"
+                                 for steps, rate in budget_rates(judged, seen).items()))
+        if budget is not None:
+            state["refine_steps"] = budget
         requeued = []
         waiting = {q["object"] for q in state["queue"]}
         for name in seen:
@@ -526,6 +545,7 @@ class ClosedLoop:
             "unseen": {o.name: judged[o.name] for o in setup.unseen},
             "requeued": [r["object"] for r in requeued],
             "collapse": collapse,
+            "refine_steps": budget if budget is not None else (setup.preset.refine_steps or None),
         })
 
     def _collapse_warning(self, model, stream) -> str:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from nicag.data.optimize import OptimizeConfig
 from nicag.errors import InputError
-from nicag.refine import REFINE_CANDIDATES
+from nicag.refine import REFINE_BUDGETS, REFINE_CANDIDATES
 from nicag.train import TrainConfig
 
 
@@ -24,7 +24,13 @@ class RunPreset:
     refine_steps: the judged grasps are also refined this many steps (nicag.refine) and the
     threshold applies to the refined ones (0: no refinement, the model's own grasps decide);
     refine_candidates: grasps drawn and refined for each refined grasp judged, the lowest in
-    energy kept (nicag.refine.refine_drawn; 1: the judged grasps themselves refined).
+    energy kept (nicag.refine.refine_drawn; 1: the judged grasps themselves refined);
+    refine_budgets: other numbers of refinement steps tried at every judging beside
+    refine_steps; the run keeps the one at which its refined grasps hold most often above
+    random wrists refined the same way, on its seen objects (nicag.refine.choose_refine_steps,
+    ties to refine_steps), and the threshold,
+    the report's refined figures and `load_run(...).generate(refine=True)` use it (): only
+    refine_steps).
     """
 
     name: str
@@ -42,7 +48,14 @@ class RunPreset:
     workers: int | None = None
     refine_steps: int = 150
     refine_candidates: int = REFINE_CANDIDATES
+    refine_budgets: tuple[int, ...] = REFINE_BUDGETS
     optimize: OptimizeConfig = field(default_factory=OptimizeConfig)
+
+    def refine_choices(self) -> tuple[int, ...]:
+        """The numbers of refinement steps tried at every judging, fewest first (() without refinement)."""
+        if not self.refine_steps:
+            return ()
+        return tuple(sorted(set(self.refine_budgets) | {self.refine_steps}))
 
     def to_dict(self) -> dict:
         import dataclasses
@@ -77,6 +90,7 @@ RUN_PRESETS = {
     "tiny": RunPreset("tiny", objects=2, unseen=1, grasps=8, min_grasps=4, points=128,
                       train=TrainConfig(epochs=3, batch_size=16, plateau_patience=2, early_stop_patience=3),
                       buffer=8, judge_grasps=4, threshold=0.5, refine_steps=20, refine_candidates=2,
+                      refine_budgets=(5,),
                       optimize=OptimizeConfig(batch_size=32, max_attempts=96, give_up_after=96)),
     # the paper's scale, for a GPU or a cluster: 278 objects, 3600 grasps each, 150 epochs
     # of batches of 512, a 1K buffer, 48 unseen objects

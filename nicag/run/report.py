@@ -18,6 +18,8 @@ from typing import Callable
 
 import numpy as np
 
+from nicag.run.budget import budget_rates, refined_at
+
 PICTURES = "pictures"
 FIGURE_FILES = ("loss_matrix.png", "average_loss.png", "forgetting.png", "success_rate.png", "penetration.png")
 
@@ -56,7 +58,13 @@ def summary(state: dict, setup) -> dict:
     R = loss_matrix(state)
     metrics = summarize(np.array([[np.nan if x is None else x for x in row] for row in R])) if R else {}
     last = records[-1] if records else {"seen": {}, "unseen": {}}
-    baseline = state["baseline"] or {}
+    steps = last.get("refine_steps")
+    baseline = refined_at(state["baseline"] or {}, steps)  # random wrists refined as the model's grasps were
+    budgets = {}
+    for split in ("seen", "unseen"):
+        for who, judged in (("model", last[split]), ("random", {n: baseline[n] for n in last[split] if n in baseline})):
+            for budget, rate in budget_rates(judged, list(judged)).items():
+                budgets.setdefault(budget, {})[f"{who}_{split}"] = rate
     return {
         "hand": setup.hand.spec.name, "strategy": setup.strategy, "preset": setup.preset.name, "seed": setup.seed,
         "threshold": setup.threshold, "max_requeues": setup.max_requeues,
@@ -68,6 +76,8 @@ def summary(state: dict, setup) -> dict:
         "requeues": state["events"], "skipped": state["skipped"],
         "train_seconds": float(sum(r["train_seconds"] for r in records)),
         "success_test": next(iter(last["seen"].values()), {}).get("success_test"),
+        "refine_steps": steps,
+        "refine_budgets": budgets if len(budgets) > 1 else {},
     }
 
 
@@ -191,8 +201,8 @@ def _grasp_pictures(out: Path, state: dict, setup, say) -> list[tuple[str, Path]
                 from nicag.refine import refine_drawn
 
                 grasps = refine_drawn(setup.hand, objects[name], draw, setup.preset.judge_grasps,
-                                      candidates=setup.preset.refine_candidates, steps=setup.preset.refine_steps,
-                                      seed=setup.seed)
+                                      candidates=setup.preset.refine_candidates,
+                                      steps=final.get("refine_steps") or setup.preset.refine_steps, seed=setup.seed)
             else:
                 grasps = draw(setup.preset.judge_grasps)
             split = "unseen" if name in final["unseen"] else "seen"
@@ -245,6 +255,14 @@ def _tables(result: dict, state: dict) -> dict[str, tuple[list[str], list[list[s
         ["#", "experience", "why", "epochs", "train (s)", "re-queued after it"],
         [[str(e["index"] + 1), e["key"], e["reason"], str(r["epochs"]), f"{r['train_seconds']:.1f}",
           ", ".join(r["requeued"]) or "-"] for e, r in zip(state["experiences"], state["records"])])
+    budgets = result.get("refine_budgets") or {}
+    tables["budgets"] = (
+        ["refinement steps", "seen: model refined", "seen: random wrists refined", "unseen: model refined",
+         "unseen: random wrists refined", "kept"],
+        [[steps, _fmt(b.get("model_seen"), percent=True), _fmt(b.get("random_seen"), percent=True),
+          _fmt(b.get("model_unseen"), percent=True), _fmt(b.get("random_unseen"), percent=True),
+          "yes" if str(result.get("refine_steps")) == steps else "-"]
+         for steps, b in sorted(budgets.items(), key=lambda kv: int(kv[0]))])
     n = len(result["R"])
     tables["R"] = (["after \\ on"] + [str(j + 1) for j in range(n)],
                    [[str(i + 1)] + [_fmt(x) for x in row] for i, row in enumerate(result["R"])])
@@ -274,6 +292,14 @@ def _sections(result: dict, state: dict, figures: dict, grasps: list, candidates
                 "of the grasp energy (nicag.refine, DVGG's refinement step), as many kept by their energy from "
                 f"{candidates} times as many drawn, compared with random wrists refined and kept "
                 "the same way; the re-queue threshold applies to the refined grasps when there are any.")
+    budget_parts = []
+    if result.get("refine_budgets"):
+        budget_parts = [("text", f"Refinement budget: {result['refine_steps']} steps. Every judging refined the "
+                                 "grasps with each number of steps below; the run keeps the one at which its refined "
+                                 "grasps held most often above random wrists refined the same way, on its seen objects "
+                                 "(the unseen objects have no say), and the "
+                                 "refined figures above are at it. The others are shown for comparison."),
+                        ("table", "budgets")]
     events = result["requeues"]
     short = {(s["object"], s["round"]) for s in result["skipped"]}
     requeue_text = ("; ".join(f"{e['object']} after experience {e['after_experience'] + 1}: {e['reason']}"
@@ -290,7 +316,7 @@ def _sections(result: dict, state: dict, figures: dict, grasps: list, candidates
                    for r in state["records"] if r.get("collapse")],
                  ("table", "experiences")]),
         ("Grasps judged in simulation (shaped like the paper's Tables 4 and 5)",
-         [("text", headline), ("table", "tables45"), ("table", "objects")]),
+         [("text", headline), ("table", "tables45"), ("table", "objects"), *budget_parts]),
         ("Success rate and penetration over time",
          [("picture", "Success rate of each object after every experience (dashed: unseen; red: re-queues)",
            figures["success_rate.png"]),
