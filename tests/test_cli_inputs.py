@@ -104,3 +104,20 @@ def test_python_dash_m_nicag_is_the_console_script(tmp_path):
     wrong = subprocess.run([sys.executable, "-m", "nicag", "hands", "show", "no_such_hand"], capture_output=True,
                            text=True, timeout=120)
     assert wrong.returncode == 1 and "no_such_hand" in wrong.stderr and "Traceback" not in wrong.stderr
+
+
+def test_data_make_set_changes_one_synthesis_field_and_refuses_unknown_ones(tmp_path, capsys):
+    from nicag.cli.data import parse_changes
+    from nicag.data.make import synthesis_config
+
+    assert parse_changes(["switch_contacts=0", "standoff=[0, 0.02]", "mesh_cover=box"]) == \
+        {"switch_contacts": 0, "standoff": (0, 0.02), "mesh_cover": "box"}
+    changed = synthesis_config("quick", "optimize", {"switch_contacts": 0, "steps": 50})
+    quick = synthesis_config("quick", "optimize")
+    assert (changed.switch_contacts, changed.steps) == (0.0, 50) and quick.steps == 300
+    assert changed.replace(switch_contacts=quick.switch_contacts, steps=300) == quick  # nothing else moved
+    out = tmp_path / "d"
+    assert main(["data", "make", "--hand", "dlr_hit2", "--out", str(out), "--set", "no_such_field=1", "--quiet"]) == 1
+    assert "no_such_field" in capsys.readouterr().err and not out.exists()
+    assert main(["data", "make", "--hand", "dlr_hit2", "--out", str(out), "--set", "steps", "--quiet"]) == 1
+    assert "FIELD=VALUE" in capsys.readouterr().err

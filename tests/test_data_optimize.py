@@ -67,6 +67,42 @@ def test_annealing_lowers_the_energy(optimizer, cylinder):
     assert after.mean() < 0.5 * before.mean()
 
 
+def test_a_discrete_choice_annealed_with_the_pose_leaves_a_poor_one():
+    # energy (x - a[c])^2 + b[c]: from c = 0 the best is 1.0 at x = 2; c = 1 reaches 0 at x = -1
+    a, b = torch.tensor([2.0, -1.0]), torch.tensor([1.0, 0.0])
+
+    def energy(x, c):
+        return (x[:, 0] - a[c[:, 0]]) ** 2 + b[c[:, 0]]
+
+    x0, c0 = torch.zeros(8, 1, dtype=torch.float64), torch.zeros(8, 1, dtype=torch.long)
+    schedule = Schedule(300, (0.05,), 0.05, (1.0, 0.001), 0.3)
+    _, fixed = anneal(lambda x: energy(x, c0), [x0], schedule, torch.Generator().manual_seed(0))
+    assert (fixed > 0.99).all()  # its choice fixed, every pose stays in c = 0's basin
+
+    def flip(c, generator):  # a third of the poses offered the other choice at each step
+        offered = torch.rand(c.shape, generator=generator, dtype=torch.float64) < 0.3
+        return torch.where(offered, 1 - c, c)
+
+    (x,), c, value = anneal(energy, [x0], schedule, torch.Generator().manual_seed(0), choice=c0, propose=flip)
+    assert (c == 1).all() and (value < 0.01).all() and torch.allclose(x[:, 0], torch.full((8,), -1.0, dtype=x.dtype), atol=0.1)
+
+
+def test_contact_switching_keeps_the_opposing_pad_and_never_pulls_one_pad_twice(dlr):
+    optimizer = GraspOptimizer(dlr, {**FAST, "switch_contacts": 1.0})
+    generator = torch.Generator().manual_seed(3)
+    contacts = optimizer.contact_picks(64, generator)
+    changed = torch.zeros(64, dtype=torch.bool)
+    for _ in range(50):
+        fresh = optimizer._switch(contacts, generator)
+        assert torch.equal(fresh[:, 0], contacts[:, 0])  # the thumb's last pad stays
+        assert ((fresh != contacts).sum(-1) <= 1).all()  # one pad at a time
+        assert all(len(set(row.tolist())) == len(row) for row in fresh)
+        assert set(fresh[:, 1:].flatten().tolist()) <= set(optimizer._others.tolist())
+        changed |= (fresh != contacts).any(-1)
+        contacts = fresh
+    assert changed.all()
+
+
 def test_a_seed_gives_the_same_grasps(optimizer, cylinder, found):
     again = optimizer.synthesize(cylinder, 3, seed=5, progress=False)
     assert len(found) == 3 and torch.equal(found.grasps.as_array(), again.grasps.as_array())
@@ -160,6 +196,7 @@ def test_the_reach_is_judged_after_refinement_once_a_grasp_is_found(dlr, cylinde
     ({"sim": {"no_such_field": 1}}, "SimConfig"), ({"local_fraction": 1.5}, "local_fraction"),
     ({"local_step": 0.0}, "local_step"), ({"perturb_rotation": -0.1}, "perturb_rotation"),
     ({"direction_draws": 0}, "direction_draws"), ({"centred_share": 1.5}, "centred_share"),
+    ({"switch_contacts": 1.5}, "switch_contacts"), ({"switch_contacts": -0.1}, "switch_contacts"),
 ])
 def test_bad_config_values_are_refused_by_name(changes, field):
     with pytest.raises(InputError, match=field):

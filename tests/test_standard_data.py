@@ -33,6 +33,12 @@ def test_the_shipped_dataset_is_whole_and_records_its_recipe():
         (standard.grasps, standard.min_grasps, standard.seed, standard.objects)
     assert dataset.manifest["hand"]["name"] == standard.hand and dataset.manifest["complete"]
     assert dataset.success_test()["preset"] == "headline"
+    # the remake's synthesis config is the recorded one field for field; a field added to the
+    # config since (absent from the record) is set to the value that reproduces it
+    remade = standard.synthesis_config().to_dict()
+    assert {k: remade[k] for k in recipe["synthesis"]} == recipe["synthesis"]
+    assert set(remade) - set(recipe["synthesis"]) == {"switch_contacts"} and remade["switch_contacts"] == 0.0
+    assert "--set switch_contacts=0" in standard.command()
     assert len(dataset) == 12
     for name in dataset.order:
         experience = dataset.experience(name)

@@ -23,6 +23,9 @@ def add_parser(sub) -> None:
     make.add_argument("--preset", default="quick", choices=("quick", "paper"), help="sizes (default: quick)")
     make.add_argument("--synthesizer", metavar="NAME",
                       help="a registered grasp synthesizer (optimize, sample_and_close; default: optimize)")
+    make.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="changes",
+                      help="change one field of the synthesizer's config from the preset's, a JSON value "
+                           "(e.g. --set switch_contacts=0; repeatable; default: none)")
     make.add_argument("--objects-limit", type=count, metavar="N",
                       help="experiences in the stream (default: the preset's, quick 12, paper 278)")
     make.add_argument("--grasps", type=count, metavar="N",
@@ -81,6 +84,25 @@ def add_parser(sub) -> None:
     standard.set_defaults(run=run_standard)
 
 
+def parse_changes(items: list[str]) -> dict:
+    """{field: value} of `--set FIELD=VALUE` items, each value read as JSON (else kept as text)."""
+    import json
+
+    from nicag.errors import InputError
+
+    changes = {}
+    for item in items:
+        field, sep, text = item.partition("=")
+        if not sep or not field.strip():
+            raise InputError(f"--set takes FIELD=VALUE, got {item!r}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        changes[field.strip()] = tuple(value) if isinstance(value, list) else value
+    return changes
+
+
 def run_make(args) -> int:
     from nicag.cli.options import execution_from, mesh_scale_params
     from nicag.data.make import GIVE_UP_AFTER_EMPTY, make_dataset
@@ -95,10 +117,16 @@ def run_make(args) -> int:
     if meshes and not args.objects_path:
         raise InputError("--scale and --units are for a folder of meshes; give --objects folder --objects-path DIR")
     params = {"path": args.objects_path, **meshes} if args.objects_path else None
+    synthesis = None
+    if args.changes:
+        from nicag.data.make import synthesis_config
+
+        synthesis = synthesis_config(args.preset, args.synthesizer or "optimize", parse_changes(args.changes))
     dataset = make_dataset(
         args.out, args.hand, args.objects, preset=args.preset, objects_limit=args.objects_limit,
         grasps=args.grasps, min_grasps=args.min_grasps, workers=args.workers, seed=args.seed, points=args.points,
-        object_params=params, synthesizer=args.synthesizer, execution=execution_from(args), progress=not args.quiet,
+        object_params=params, synthesis=synthesis, synthesizer=args.synthesizer, execution=execution_from(args),
+        progress=not args.quiet,
         restart=args.restart, log=lambda message: print(message, file=sys.stderr), give_up_after_empty=give_up,
     )
     summary = dataset.summary()

@@ -28,10 +28,21 @@ class Schedule:
 
 
 def anneal(energy: Callable[..., torch.Tensor], params: list[torch.Tensor], schedule: Schedule,
-           generator: torch.Generator) -> tuple[list[torch.Tensor], torch.Tensor]:
-    """(params at the end, their energies (B,)); energy(*params) -> (B,); params (B, ...)."""
+           generator: torch.Generator, choice: torch.Tensor | None = None,
+           propose: Callable[[torch.Tensor, torch.Generator], torch.Tensor] | None = None):
+    """(params at the end, their energies (B,)); energy(*params) -> (B,); params (B, ...).
+
+    choice: a discrete part of every pose (B, ...) that energy takes last,
+    energy(*params, choice); propose(choice, generator) gives a new one at every step,
+    accepted with the continuous step by the same Metropolis rule. With choice, returns
+    (params, choice, energies)."""
     params = [p.detach().clone() for p in params]
-    value, grads = _value_and_grad(energy, params)
+    if choice is not None:
+        discrete, continuous = choice, energy
+
+        def energy(*p):
+            return continuous(*p[:-1], p[-1])
+    value, grads = _value_and_grad(energy, params if choice is None else params + [discrete], discrete=choice is not None)
     rms = [g.square() for g in grads]
     steps = max(1, schedule.steps)
     t_start, t_end = schedule.temperature
@@ -44,7 +55,11 @@ def anneal(energy: Callable[..., torch.Tensor], params: list[torch.Tensor], sche
             r.mul_(schedule.rms_decay).add_((1 - schedule.rms_decay) * g.square())
             move = -g / (r.sqrt() + 1e-8) + schedule.noise * torch.randn(p.shape, generator=generator, dtype=p.dtype)
             proposal.append(p + step * scale * move)
-        new_value, new_grads = _value_and_grad(energy, proposal)
+        if choice is not None:
+            fresh_choice = propose(discrete, generator)
+            new_value, new_grads = _value_and_grad(energy, proposal + [fresh_choice], discrete=True)
+        else:
+            new_value, new_grads = _value_and_grad(energy, proposal)
         uphill = (value - new_value) / max(temperature, 1e-12)
         accept = torch.rand(value.shape, generator=generator, dtype=value.dtype) < torch.exp(uphill.clamp(max=0.0))
         accept &= torch.isfinite(new_value)
@@ -54,12 +69,19 @@ def anneal(energy: Callable[..., torch.Tensor], params: list[torch.Tensor], sche
                 mask = accept.view((-1,) + (1,) * (old.ndim - 1))
                 group[i] = torch.where(mask, fresh, old)
         value = torch.where(accept, new_value, value)
+        if choice is not None:
+            discrete = torch.where(accept.view((-1,) + (1,) * (discrete.ndim - 1)), fresh_choice, discrete)
+    if choice is not None:
+        return params, discrete, value
     return params, value
 
 
-def _value_and_grad(energy, params):
-    leaves = [p.detach().requires_grad_(True) for p in params]
+def _value_and_grad(energy, params, discrete: bool = False):
+    """energy and its gradients; with discrete, the last of params is a discrete choice,
+    passed as it is and given no gradient."""
+    fixed = params[-1:] if discrete else []
+    leaves = [p.detach().requires_grad_(True) for p in (params[:-1] if discrete else params)]
     with torch.enable_grad():
-        value = energy(*leaves)
+        value = energy(*leaves, *fixed)
         grads = torch.autograd.grad(value.sum(), leaves)
     return value.detach(), [g.detach() for g in grads]

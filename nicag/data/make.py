@@ -359,6 +359,18 @@ def _nothing_found(out: Path, hand, skipped: list) -> str:
             f"fingers can close around")
 
 
+def synthesis_config(preset: str | DataPreset = "quick", synthesizer: str = "optimize",
+                     changes: Mapping[str, Any] | None = None):
+    """The config `nicag data make` runs `synthesizer` with under `preset`, some of its
+    fields changed (`--set FIELD=VALUE`); an unknown field is refused by name."""
+    config = _synthesis_config(resolve_preset(preset), synthesizer, None)
+    if not changes:
+        return config
+    if config is None:
+        raise InputError(f"synthesizer {synthesizer!r} declares no config class to change")
+    return config.replace(**dict(changes))
+
+
 def _synthesis_config(preset: DataPreset, name: str, synthesis):
     """The config `name` runs with: the preset's, the class defaults changed by a dict, or the one given."""
     from nicag import plugins

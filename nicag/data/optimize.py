@@ -16,7 +16,9 @@ One batch of candidates is made in four steps:
    up to `joint_noise` of its range; `contacts` pads chosen per pose, the opposing
    finger's (the thumb's) last pad and `contacts - 1` pads of other fingers at random;
 2. annealing (nicag.data.anneal) of the grasp energy (nicag.energy.grasp_energy) over the
-   wrist translation, rotation and free joints of the whole batch, `steps` steps;
+   wrist translation, rotation and free joints of the whole batch, `steps` steps; at each
+   step a share `switch_contacts` of the poses is also offered one other pad in place of
+   one of its own (not the opposing finger's), accepted with the step by the same rule;
 3. the cheap rejection: a pose is simulated only when every pad is within
    `max_pad_distance` of the surface, no hand point is deeper than `max_field_depth` in
    the object's distance field and the fingers overlap each other by less than
@@ -53,7 +55,7 @@ from nicag.errors import InputError
 
 _COUNTS = ("batch_size", "direction_draws", "steps", "contacts", "pad_links", "max_attempts", "give_up_after", "min_fingers",
            "field_samples", "local_steps")
-_NON_NEGATIVE = ("local_fraction", "centred_share", "aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
+_NON_NEGATIVE = ("local_fraction", "switch_contacts", "centred_share", "aim_spread", "joint_noise", "reach_optimism", "w_dis", "w_pen", "w_spen", "w_joints",
                  "noise", "perturb_translation", "perturb_rotation", "perturb_joints", "max_pad_distance", "max_field_depth", "max_self_penetration", "max_penetration_depth")
 _POSITIVE = ("local_step", "step_translation", "step_rotation", "step_joints", "final_step", "rms_decay", "field_pitch",
              "field_margin", "penetration_pitch")
@@ -70,6 +72,10 @@ class OptimizeConfig(SynthesizerConfig):
     batch_size: int = 128  # poses optimized together
     steps: int = 300  # annealing steps per batch
     contacts: int = 3  # pads pulled onto the object per pose (the thumb's and two more; the default is capped at the hand's)
+    # share of poses offered another pad at each annealing step (DexGraspNet's contact
+    # switching): a public LEAP hand kept 50 grasps of a cylinder with it, none without;
+    # 0 is how every dataset before 2026-12-25 was made
+    switch_contacts: float = 0.5
     pad_links: int = 2  # last links of each finger that carry a pad
     mesh_cover: str = "inside"  # mesh links' spheres: "inside" the mesh, or "box" (a grid in its bounding box)
     # initialization
@@ -134,7 +140,7 @@ class OptimizeConfig(SynthesizerConfig):
 
         if self.mesh_cover not in MESH_COVERS:
             raise InputError(f"OptimizeConfig.mesh_cover must be one of {', '.join(MESH_COVERS)}, got {self.mesh_cover!r}")
-        for name in ("local_fraction", "centred_share"):
+        for name in ("local_fraction", "switch_contacts", "centred_share"):
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"OptimizeConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.final_step <= 1 or not self.rms_decay < 1:
@@ -291,6 +297,24 @@ class GraspOptimizer(Synthesizer):
         others = torch.as_tensor(self._others)[torch.argsort(draws, dim=-1)[:, :self._contacts - 1]]
         return torch.cat([torch.full((batch, 1), self._anchor, dtype=torch.long), others], dim=-1)
 
+    def _switch(self, contacts, generator):
+        """A proposal for the annealing: in a share `switch_contacts` of the poses one pad
+        other than the opposing finger's is swapped for another finger pad the pose does
+        not pull yet (DexGraspNet's contact switching): a pose whose random pads cannot all
+        reach the object trades the one that cannot for one that can."""
+        import torch
+
+        batch, count = contacts.shape
+        others = torch.as_tensor(self._others)
+        swap = torch.rand(batch, generator=generator, dtype=torch.float64) < self.config.switch_contacts
+        slot = 1 + torch.randint(count - 1, (batch,), generator=generator)
+        fresh = others[torch.randint(len(others), (batch,), generator=generator)]
+        swap &= ~(contacts == fresh[:, None]).any(-1)
+        out = contacts.clone()
+        rows = torch.nonzero(swap).squeeze(-1)
+        out[rows, slot[rows]] = fresh[rows]
+        return out
+
     def local_poses(self, found: list, batch: int, generator) -> tuple:
         """(t, r6, free, contacts) of `batch` poses near found ones: found is a list of
         (t (3,), r6 (6,), free (F,), contacts (C,)) tensors; parents drawn uniformly."""
@@ -345,7 +369,12 @@ class GraspOptimizer(Synthesizer):
         def total(t_, r6_, free_):
             return energy.total(energy.terms(t_, r6_, free_, contacts))
 
-        params, value = anneal(total, [x.to(dtype) for x in (t, r6, free)], schedule, generator)
+        if start is None and c.switch_contacts > 0 and contacts.shape[1] > 1:
+            params, contacts, value = anneal(lambda t_, r6_, free_, contacts_: energy.total(
+                energy.terms(t_, r6_, free_, contacts_)), [x.to(dtype) for x in (t, r6, free)], schedule, generator,
+                choice=contacts, propose=self._switch)
+        else:
+            params, value = anneal(total, [x.to(dtype) for x in (t, r6, free)], schedule, generator)
         with torch.no_grad():
             terms = energy.terms(*params, contacts)
             pads = energy.field.distance(energy.pads(*params, contacts))

@@ -36,11 +36,22 @@ class StandardDataset:
     min_grasps: int
     seed: int
     about: str
+    # fields of the preset's synthesis config as they were when the dataset was made,
+    # where the defaults have changed since (`nicag data make --set FIELD=VALUE`)
+    synthesis: tuple = ()
 
     def command(self, out: str = "DIR") -> str:
         """The `nicag data make` command line that makes this dataset in `out`."""
+        changes = "".join(f" --set {field}={value:g}" if isinstance(value, float) else f" --set {field}={value}"
+                          for field, value in self.synthesis)
         return (f"nicag data make --hand {self.hand} --objects {self.objects} --preset {self.preset} "
-                f"--grasps {self.grasps} --min-grasps {self.min_grasps} --seed {self.seed} --out {out}")
+                f"--grasps {self.grasps} --min-grasps {self.min_grasps} --seed {self.seed}{changes} --out {out}")
+
+    def synthesis_config(self):
+        """The synthesis config its recipe runs with: the preset's, with `synthesis` changed."""
+        from nicag.data.make import synthesis_config
+
+        return synthesis_config(self.preset, "optimize", dict(self.synthesis))
 
 
 STANDARD_DATASETS = {
@@ -48,7 +59,8 @@ STANDARD_DATASETS = {
         name="household-300-v1", folder="household_300_v1", hand="dlr_hit2", objects="household", preset="quick",
         grasps=300, min_grasps=300, seed=0,
         about="the quick preset's household stream at 300 grasps an object (180 train / 60 val / 60 test): "
-              "12 objects kept of 17 tried"),
+              "12 objects kept of 17 tried",
+        synthesis=(("switch_contacts", 0.0),)),  # made before contact switching
 }
 DEFAULT_STANDARD = "household-300-v1"
 
@@ -118,5 +130,6 @@ def remake_standard(name: str, out: str | Path, workers: int | None = None, prog
 
     standard = standard_dataset(name)
     make_dataset(out, standard.hand, standard.objects, preset=standard.preset, grasps=standard.grasps,
-                 min_grasps=standard.min_grasps, seed=standard.seed, workers=workers, progress=progress)
+                 min_grasps=standard.min_grasps, seed=standard.seed, workers=workers, progress=progress,
+                 synthesis=standard.synthesis_config())
     return compare_with_standard(out, name)
