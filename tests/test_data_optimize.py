@@ -117,7 +117,9 @@ def test_found_grasps_hold_under_the_default_success_test(dlr, cylinder, found):
 
 
 def test_local_refinement_starts_near_found_grasps_and_they_hold(dlr, cylinder):
-    optimizer = GraspOptimizer(dlr, FAST | {"local_fraction": 1.0})
+    # fixed pads: with contact switching the first batch of 16 already holds all 6 on this
+    # cylinder, and no pose would start from a found one
+    optimizer = GraspOptimizer(dlr, FAST | {"local_fraction": 1.0, "switch_contacts": 0.0})
     result = optimizer.synthesize(cylinder, 6, seed=5, progress=False)
     refined = result.metrics["refined"].astype(bool)
     assert len(result) == 6 and refined.any() and not refined.all()  # the first batch has no parent
