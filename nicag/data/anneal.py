@@ -37,11 +37,7 @@ def anneal(energy: Callable[..., torch.Tensor], params: list[torch.Tensor], sche
     accepted with the continuous step by the same Metropolis rule. With choice, returns
     (params, choice, energies)."""
     params = [p.detach().clone() for p in params]
-    if choice is not None:
-        discrete, continuous = choice, energy
-
-        def energy(*p):
-            return continuous(*p[:-1], p[-1])
+    discrete = choice
     value, grads = _value_and_grad(energy, params if choice is None else params + [discrete], discrete=choice is not None)
     rms = [g.square() for g in grads]
     steps = max(1, schedule.steps)

@@ -366,13 +366,12 @@ class GraspOptimizer(Synthesizer):
                                 (c.temperature[1], c.temperature[1]), c.noise, c.rms_decay)
         dtype = energy.dtype
 
-        def total(t_, r6_, free_):
-            return energy.total(energy.terms(t_, r6_, free_, contacts))
+        def total(t_, r6_, free_, contacts_=contacts):
+            return energy.total(energy.terms(t_, r6_, free_, contacts_))
 
         if start is None and c.switch_contacts > 0 and contacts.shape[1] > 1:
-            params, contacts, value = anneal(lambda t_, r6_, free_, contacts_: energy.total(
-                energy.terms(t_, r6_, free_, contacts_)), [x.to(dtype) for x in (t, r6, free)], schedule, generator,
-                choice=contacts, propose=self._switch)
+            params, contacts, value = anneal(total, [x.to(dtype) for x in (t, r6, free)], schedule, generator,
+                                             choice=contacts, propose=self._switch)
         else:
             params, value = anneal(total, [x.to(dtype) for x in (t, r6, free)], schedule, generator)
         with torch.no_grad():

@@ -512,13 +512,12 @@ class ClosedLoop:
         # the refinement budget is chosen on the objects trained on; the unseen ones follow it
         budget = choose_budget({n: judged[n] for n in seen}, setup.preset.refine_steps, state["baseline"])
         judged = refined_at(judged, budget)
-        if budget is not None and budget != state.get("refine_steps", setup.preset.refine_steps):
+        before = state["records"][-1].get("refine_steps") if state["records"] else setup.preset.refine_steps
+        if budget is not None and budget != before:
             floor = budget_rates(state["baseline"] or {}, seen)
             self.say(f"refinement: {budget} steps from now on; on the seen objects refined grasps held "
                      + ", ".join(f"{rate:.0%} at {steps} steps (random wrists {floor.get(steps, float('nan')):.0%})"
                                  for steps, rate in budget_rates(judged, seen).items()))
-        if budget is not None:
-            state["refine_steps"] = budget
         requeued = []
         waiting = {q["object"] for q in state["queue"]}
         for name in seen:

@@ -28,9 +28,8 @@ class RunPreset:
     refine_budgets: other numbers of refinement steps tried at every judging beside
     refine_steps; the run keeps the one at which its refined grasps hold most often above
     random wrists refined the same way, on its seen objects (nicag.refine.choose_refine_steps,
-    ties to refine_steps), and the threshold,
-    the report's refined figures and `load_run(...).generate(refine=True)` use it (): only
-    refine_steps).
+    ties to refine_steps); the threshold, the report's refined figures and
+    `load_run(...).generate(refine=True)` use it. () tries refine_steps only.
     """
 
     name: str
