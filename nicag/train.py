@@ -26,6 +26,9 @@ from nicag.model.physics import TERMS as PHYSICS_TERMS, PhysicsWeights, evaluate
 from nicag.weight_average import WeightAverage
 
 
+MONITORS = ("median", "mean")
+
+
 @dataclass
 class TrainConfig:
     """The paper: 150 epochs, batch 512, lr 0.002 divided by 10 on a validation plateau."""
@@ -62,6 +65,14 @@ class TrainConfig:
     # grasps at batch 32 are 2 steps an epoch, 300 in 150 epochs, too few for a model
     # trained from scratch to leave the mean grasp (benchmarks/README.md)
     min_steps: int = 0
+    # what the schedule, the early stop, the best epoch and the mean-grasp test read on
+    # validation: "median", the median over the validation grasps of each grasp's loss, or
+    # "mean" (val_total, the L). Why the median: a validation split of 20 grasps holds a
+    # few from a mode no training grasp shares (one grasp on the far side of a cylinder
+    # weighs 20 of a mean of 47), and the mean then chose an epoch-22 model that had lost
+    # the earlier objects (refined grasps 0% on all, against 100% on three of four with the
+    # median; benchmarks/README.md, "Validation by the median")
+    monitor: str = "median"
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "min_steps"):
@@ -72,6 +83,8 @@ class TrainConfig:
         n = self.kl_warmup_epochs
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise InputError(f"TrainConfig.kl_warmup_epochs must be a non-negative integer, got {n!r}")
+        if self.monitor not in MONITORS:
+            raise InputError(f"TrainConfig.monitor must be one of {', '.join(MONITORS)}, got {self.monitor!r}")
         if not isinstance(self.kl_warmup_waits, bool):
             raise InputError(f"TrainConfig.kl_warmup_waits must be True or False, got {self.kl_warmup_waits!r}")
 
@@ -122,10 +135,19 @@ def training_weights(config: TrainConfig, epoch: int, history: list[dict] | None
     return replace(config.weights, kl=config.weights.kl * (k + 1) / n)
 
 
+def median(values: torch.Tensor) -> float:
+    """The median of a 1-D tensor (the mean of the two middle values for an even count)."""
+    return float(torch.quantile(values.detach().double(), 0.5))
+
+
 def at_mean_grasp(record: dict, share: float = MEAN_GRASP_SHARE) -> bool:
     """True for an epoch record whose reconstruction loss (validation's when recorded, else
     training's) is at least `share` of the mean-grasp baseline of the same samples: the
-    model predicts about each object's mean grasp and has not learned its grasps."""
+    model predicts about each object's mean grasp and has not learned its grasps. A
+    record judged by the median (`TrainConfig.monitor`) compares the medians over the
+    validation grasps of both."""
+    if "val_median_reconstruction" in record:
+        return record["val_median_reconstruction"] >= share * record["val_baseline_median"]
     if "val_baseline" in record:
         return record["val_total"] - record.get("val_kl", 0.0) >= share * record["val_baseline"]
     if "train_baseline" in record:
@@ -260,7 +282,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
     # the mean-grasp baseline: the loss of predicting each object's mean grasp for every sample
     judged = val if val is not None and len(val) else train
     with torch.no_grad():
-        baseline = float(mean_grasp_loss(kinematics, judged, config.weights).mean())
+        baseline_rows = mean_grasp_loss(kinematics, judged, config.weights)
+    baseline, baseline_median = float(baseline_rows.mean()), median(baseline_rows)
     baseline_key = "val_baseline" if judged is val else "train_baseline"
     resume_path = Path(resume_path) if resume_path else None
     if resume_path is not None and resume_path.exists():
@@ -327,8 +350,14 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
                 record.update({f"val_{k}": v for k, v in terms.mean().items()})
                 record.update({f"val_{k}": v for k, v in physics.items()})
                 # the training objective on validation: what the schedule, the early stop
-                # and the best epoch follow (val_total stays the reconstruction loss, the L)
-                monitored = record["val_total"] + sum(physics.values())
+                # and the best epoch follow (val_total stays the mean, the L)
+                validation = record["val_total"]
+                if config.monitor == "median":
+                    validation = median(terms.total)
+                    record["val_median"] = validation
+                    record["val_median_reconstruction"] = median(terms.total - terms.kl)
+                    record["val_baseline_median"] = baseline_median
+                monitored = validation + sum(physics.values())
             record[baseline_key] = baseline
             record["monitored"] = monitored
             record["at_mean_grasp"] = at_mean_grasp(record)
