@@ -147,11 +147,15 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     best = best_record(history)
     summary["left_mean_grasp"] = not stalled(history)
     if stalled(history):
-        summary["warning"] = (f"training ended at the mean grasp: its best validation reconstruction loss "
-                              f"({best['val_total'] - best.get('val_kl', 0.0):.1f}) is above "
-                              f"{MEAN_GRASP_SHARE:g} x the loss of predicting each object's mean grasp "
-                              f"({best.get('val_baseline', float('nan')):.1f}); train again with another --seed "
-                              f"or more data")
+        if "val_median_reconstruction" in best:  # judged by the median (TrainConfig.monitor)
+            which, loss, baseline = "median", best["val_median_reconstruction"], best["val_baseline_median"]
+        else:
+            which, loss = "mean", best["val_total"] - best.get("val_kl", 0.0)
+            baseline = best.get("val_baseline", float("nan"))
+        summary["warning"] = (f"training ended at the mean grasp: the {which} of its best validation "
+                              f"reconstruction losses ({loss:.1f}) is above {MEAN_GRASP_SHARE:g} x the "
+                              f"loss of predicting each object's mean grasp ({baseline:.1f}); train again "
+                              f"with another --seed or more data")
     save_checkpoint(model, run / "model.pt", extra={"history": history, "summary": summary})
     plot_training_curves(history, run / "loss.png", title=f"IID-Offline on {Path(data_dir).name}")
     write_text_atomic(summary_path, json.dumps(summary, indent=2))
