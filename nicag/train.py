@@ -155,6 +155,21 @@ def at_mean_grasp(record: dict, share: float = MEAN_GRASP_SHARE) -> bool:
     return False
 
 
+def mean_grasp_reading(record: dict) -> str:
+    """In words, what `at_mean_grasp` compared for `record`: the reading (median or mean),
+    the reconstruction loss and the mean-grasp baseline, e.g. "the median of its
+    validation reconstruction losses, 35.0, against 0.8 x the mean grasp's 40.0"."""
+    if "val_median_reconstruction" in record:
+        which, loss, baseline = "median", record["val_median_reconstruction"], record["val_baseline_median"]
+    elif "val_baseline" in record:
+        which, loss, baseline = "mean", record["val_total"] - record.get("val_kl", 0.0), record["val_baseline"]
+    else:
+        return (f"its training loss, {record['train_loss']:.1f}, against {MEAN_GRASP_SHARE:g} x the mean "
+                f"grasp's {record.get('train_baseline', float('nan')):.1f}")
+    return (f"the {which} of its validation reconstruction losses, {loss:.1f}, against {MEAN_GRASP_SHARE:g} x "
+            f"the mean grasp's {baseline:.1f}")
+
+
 def best_record(history: list[dict]) -> dict | None:
     """The record of the epoch whose weights training returned (the best monitored loss)."""
     if not history:

@@ -107,7 +107,7 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     from nicag.data.errors import DatasetError
     from nicag.model import GraspCVAE, make_model_config, save_checkpoint
     from nicag.plotting import plot_training_curves
-    from nicag.train import MEAN_GRASP_SHARE, best_record, evaluate_loss, stalled
+    from nicag.train import best_record, evaluate_loss, mean_grasp_reading, stalled
 
     summary_path = run / "summary.json"
     hand = dataset.hand()
@@ -147,14 +147,7 @@ def _train(dataset, data_dir, run: Path, preset: str, config, seed: int, progres
     best = best_record(history)
     summary["left_mean_grasp"] = not stalled(history)
     if stalled(history):
-        if "val_median_reconstruction" in best:  # judged by the median (TrainConfig.monitor)
-            which, loss, baseline = "median", best["val_median_reconstruction"], best["val_baseline_median"]
-        else:
-            which, loss = "mean", best["val_total"] - best.get("val_kl", 0.0)
-            baseline = best.get("val_baseline", float("nan"))
-        summary["warning"] = (f"training ended at the mean grasp: the {which} of its best validation "
-                              f"reconstruction losses ({loss:.1f}) is above {MEAN_GRASP_SHARE:g} x the "
-                              f"loss of predicting each object's mean grasp ({baseline:.1f}); train again "
+        summary["warning"] = (f"training ended at the mean grasp ({mean_grasp_reading(best)}); train again "
                               f"with another --seed or more data")
     save_checkpoint(model, run / "model.pt", extra={"history": history, "summary": summary})
     plot_training_curves(history, run / "loss.png", title=f"IID-Offline on {Path(data_dir).name}")

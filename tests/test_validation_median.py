@@ -83,3 +83,16 @@ def test_the_mean_grasp_test_reads_medians_where_the_record_has_them():
 def test_an_unknown_monitor_is_refused_by_name():
     with pytest.raises(InputError, match="TrainConfig.monitor"):
         TrainConfig(monitor="max")
+
+
+def test_the_stall_message_names_the_reading_and_its_figures():
+    from nicag.train import mean_grasp_reading
+
+    by_median = {"val_total": 10.0, "val_kl": 0.0, "val_baseline": 50.0,
+                 "val_median_reconstruction": 35.0, "val_baseline_median": 40.0}
+    assert mean_grasp_reading(by_median) == ("the median of its validation reconstruction losses, 35.0, "
+                                             "against 0.8 x the mean grasp's 40.0")
+    # the mean's reconstruction is val_total less the KL: 45 - 5 = 40
+    by_mean = {"val_total": 45.0, "val_kl": 5.0, "val_baseline": 50.0}
+    assert "the mean of its validation reconstruction losses, 40.0" in mean_grasp_reading(by_mean)
+    assert "training loss, 480.0" in mean_grasp_reading({"train_loss": 480.0, "train_baseline": 500.0})

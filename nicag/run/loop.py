@@ -29,7 +29,7 @@ from nicag.errors import InputError
 from nicag.folder_lock import folder_contents, holds_folder
 from nicag.run.budget import budget_rates, choose_budget, refined_at
 from nicag.run.presets import RunPreset, run_preset
-from nicag.train import MEAN_GRASP_SHARE, stalled
+from nicag.train import best_record, mean_grasp_reading, stalled
 
 CHECKPOINT_FORMAT = "nicag-run-checkpoint"
 CHECKPOINTS = "checkpoints"
@@ -500,8 +500,8 @@ class ClosedLoop:
         epochs = len(strategy.history)
         at_mean = stalled(strategy.history)
         if at_mean:
-            self.say(f"experience {k + 1} ({item['object']}): training ended at the mean grasp (its validation "
-                     f"loss did not get below {MEAN_GRASP_SHARE:g} x the mean grasp's)")
+            self.say(f"experience {k + 1} ({item['object']}): training ended at the mean grasp "
+                     f"({mean_grasp_reading(best_record(strategy.history))})")
         losses = [mean_loss(model, strategy.kinematics, s, config.weights) for s in stream.test_sets(upto=k)]
         buffer = io.BytesIO()
         torch.save(model.state_dict(), buffer)
