@@ -140,34 +140,40 @@ def median(values: torch.Tensor) -> float:
     return float(torch.quantile(values.detach().double(), 0.5))
 
 
+def _mean_grasp_comparison(record: dict) -> tuple[str, float, float] | None:
+    """(what was compared, the reconstruction loss, the mean-grasp baseline) of an epoch
+    record: the validation medians where recorded (`TrainConfig.monitor`), else the
+    validation means, else the training loss; None for a record with no baseline."""
+    if "val_median_reconstruction" in record:
+        return ("the median of its validation reconstruction losses", record["val_median_reconstruction"],
+                record["val_baseline_median"])
+    if "val_baseline" in record:
+        return ("the mean of its validation reconstruction losses", record["val_total"] - record.get("val_kl", 0.0),
+                record["val_baseline"])
+    if "train_baseline" in record:
+        return "its training loss", record["train_loss"], record["train_baseline"]
+    return None
+
+
 def at_mean_grasp(record: dict, share: float = MEAN_GRASP_SHARE) -> bool:
     """True for an epoch record whose reconstruction loss (validation's when recorded, else
     training's) is at least `share` of the mean-grasp baseline of the same samples: the
     model predicts about each object's mean grasp and has not learned its grasps. A
     record judged by the median (`TrainConfig.monitor`) compares the medians over the
     validation grasps of both."""
-    if "val_median_reconstruction" in record:
-        return record["val_median_reconstruction"] >= share * record["val_baseline_median"]
-    if "val_baseline" in record:
-        return record["val_total"] - record.get("val_kl", 0.0) >= share * record["val_baseline"]
-    if "train_baseline" in record:
-        return record["train_loss"] >= share * record["train_baseline"]
-    return False
+    compared = _mean_grasp_comparison(record)
+    return compared is not None and compared[1] >= share * compared[2]
 
 
 def mean_grasp_reading(record: dict) -> str:
     """In words, what `at_mean_grasp` compared for `record`: the reading (median or mean),
     the reconstruction loss and the mean-grasp baseline, e.g. "the median of its
     validation reconstruction losses, 35.0, against 0.8 x the mean grasp's 40.0"."""
-    if "val_median_reconstruction" in record:
-        which, loss, baseline = "median", record["val_median_reconstruction"], record["val_baseline_median"]
-    elif "val_baseline" in record:
-        which, loss, baseline = "mean", record["val_total"] - record.get("val_kl", 0.0), record["val_baseline"]
-    else:
-        return (f"its training loss, {record['train_loss']:.1f}, against {MEAN_GRASP_SHARE:g} x the mean "
-                f"grasp's {record.get('train_baseline', float('nan')):.1f}")
-    return (f"the {which} of its validation reconstruction losses, {loss:.1f}, against {MEAN_GRASP_SHARE:g} x "
-            f"the mean grasp's {baseline:.1f}")
+    compared = _mean_grasp_comparison(record)
+    if compared is None:
+        return "no mean-grasp baseline recorded"
+    what, loss, baseline = compared
+    return f"{what}, {loss:.1f}, against {MEAN_GRASP_SHARE:g} x the mean grasp's {baseline:.1f}"
 
 
 def best_record(history: list[dict]) -> dict | None:

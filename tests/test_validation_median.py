@@ -30,8 +30,7 @@ def _sets(hand):
     # two more validation grasps 1 m from the object: no training grasp is near them
     far = random_grasps(hand, 2, seed=5)
     far = Grasp(far.t + torch.tensor([1.0, 0.0, 0.0]), far.q, far.theta)
-    joined = Grasp(torch.cat([grasps.t, far.t]), torch.cat([grasps.q, far.q]), torch.cat([grasps.theta, far.theta]))
-    val = SampleSet(points, torch.zeros(14, dtype=torch.long), joined)
+    val = SampleSet(points, torch.zeros(14, dtype=torch.long), Grasp.cat([grasps, far]))
     return train, val
 
 
