@@ -239,6 +239,11 @@ class LoopHooks:
         loss = model_loss(model, kinematics, batch.points, batch.grasps, batch.object_index, weights)
         return {"current": loss.total.mean()}
 
+    def physics_samples(self, batch):
+        """The grasps the step's training terms (nicag.model.physics) score: those the step
+        trained on. The defaults: the batch itself."""
+        return batch
+
     def before_epoch(self, epoch: int) -> None: pass
     def before_minibatch(self, batch) -> None: pass
     def before_backward(self, losses: dict) -> None: pass
@@ -347,8 +352,8 @@ def fit(model, train: SampleSet, val: SampleSet | None = None, config: TrainConf
                     if "current" not in losses:
                         raise InputError(f"{type(hooks).__name__}.minibatch_losses must give the batch's own loss as "
                                          f"'current'; it gave {', '.join(map(repr, losses)) or 'nothing'}")
-                    if config.physics.active:  # the same terms for every strategy, on the batch's own grasps
-                        losses.update(physics_losses(model, kinematics, batch, config.physics))
+                    if config.physics.active:  # the same terms for every strategy, on every grasp it trained on
+                        losses.update(physics_losses(model, kinematics, hooks.physics_samples(batch), config.physics))
                 hooks.before_backward(losses)
                 optimizer.zero_grad(set_to_none=True)
                 sum(losses.values()).backward()

@@ -56,6 +56,9 @@ class MemoryBuffer:
             raise InputError(f"a memory buffer holds a positive number of grasps, got {capacity!r}")
         self.capacity = capacity
         self.clouds: dict[str, torch.Tensor] = {}  # object name -> (N, 3)
+        # object name -> its signed distance field (a FieldStack of one), where the pool
+        # had them: the training terms need them on replayed grasps as on current ones
+        self.fields: dict = {}
         self.names: list[str] = []  # object name of each stored grasp's cloud, by index
         self.object_index = torch.zeros(0, dtype=torch.long)  # into self.names
         self.grasps: Grasp | None = None
@@ -76,7 +79,12 @@ class MemoryBuffer:
         if len(self) == 0:
             raise InputError("the memory buffer is empty")
         points = torch.stack([self.clouds[n] for n in self.names])
-        full = SampleSet(points, self.object_index, self.grasps)
+        fields = None
+        if self.names and all(n in self.fields for n in self.names):
+            from nicag.energy.object_field import FieldStack
+
+            fields = FieldStack.cat([self.fields[n] for n in self.names])
+        full = SampleSet(points, self.object_index, self.grasps, fields)
         return full if index is None else full.subset(index)
 
     def part_index(self, part: int | None) -> torch.Tensor:
@@ -126,6 +134,8 @@ class MemoryBuffer:
         used, remapped = torch.unique(pool.samples.object_index[index], return_inverse=True)
         self.names = [pool.names[int(k)] for k in used]
         self.clouds = {pool.names[int(k)]: pool.samples.points[int(k)].clone() for k in used}
+        fields = pool.samples.fields
+        self.fields = {} if fields is None else {pool.names[int(k)]: fields.select(k.reshape(1)) for k in used}
         self.object_index = remapped.reshape(-1)
         self.grasps = pool.samples.grasps[index]
         self.experience = pool.experience[index].clone()
@@ -139,12 +149,20 @@ class MemoryBuffer:
         return {"capacity": self.capacity, "names": list(self.names), "clouds": dict(self.clouds),
                 "object_index": self.object_index, "experience": self.experience, "score": self.score,
                 "part": self.part, "seen": self.seen,
+                "fields": {name: {"values": f.values, "low": f.low, "high": f.high, "rotation": f.rotation}
+                           for name, f in self.fields.items()},
                 "grasps": None if self.grasps is None else {"t": self.grasps.t, "q": self.grasps.q, "theta": self.grasps.theta}}
 
     def load_state_dict(self, state: dict) -> None:
         if state["capacity"] != self.capacity:
             raise InputError(f"a saved buffer of {state['capacity']} grasps does not fit one of {self.capacity}")
         self.names, self.clouds = list(state["names"]), dict(state["clouds"])
+        self.fields = {}
+        if state.get("fields"):  # buffers saved before fields were kept have none
+            from nicag.energy.object_field import FieldStack
+
+            self.fields = {name: FieldStack(f["values"], f["low"], f["high"], f["rotation"])
+                           for name, f in state["fields"].items()}
         self.object_index, self.experience = state["object_index"], state["experience"]
         self.score, self.part, self.seen = state["score"], state["part"], int(state["seen"])
         g = state["grasps"]

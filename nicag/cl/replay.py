@@ -87,6 +87,7 @@ class ReplayStrategy(Strategy):
         self.memory = MemoryBuffer(self.memory_size)
         self.previous = None  # the frozen model of the experience before, for distillation
         self.last_distilled = None  # the gate's choice over the last step's grasps retrieved to distil
+        self.last_trained = None  # the last step's batch and retrieved grasps, as one SampleSet
 
     def retrieval(self) -> list[Retrieval]:
         return [Retrieval(None, 1.0, REPLAY)]
@@ -114,6 +115,7 @@ class ReplayStrategy(Strategy):
 
         self.last_distilled = None
         retrieved, union = self.retrieve_parts(len(batch))
+        self.last_trained = batch if union is None else SampleSet.concat([batch, union])
         if self.previous is not None and any(use == DISTILL for use, _ in retrieved):
             return self._replay_and_distill(batch, retrieved, union)
         replayed = [union.subset(rows) for use, rows in retrieved if use == REPLAY]
@@ -170,6 +172,16 @@ class ReplayStrategy(Strategy):
         else:  # the same terms every step, so that logs keep their columns
             terms.update({name: loss.new_zeros(()) for name in KD_TERMS})
         return terms
+
+    def physics_samples(self, batch):
+        """The batch and every grasp retrieved beside it (replayed or distilled): the
+        training terms keep a replayed object's grasps out of it as they do the current
+        object's. The batch alone where the retrieved grasps lack the objects' fields (a
+        buffer saved before it kept them), so that the batch keeps its hand-in-object term."""
+        trained = self.last_trained
+        if trained is None or trained is batch or (trained.fields is None and batch.fields is not None):
+            return batch
+        return trained
 
     def distill_gate(self) -> str:
         return getattr(self.params, "distill_gate", "none")

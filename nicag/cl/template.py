@@ -161,6 +161,12 @@ class Strategy:
         `extra_losses`. A strategy may override it to score several sets in one model call."""
         return {"current": self.batch_loss(batch).mean(), **self.extra_losses(batch)}
 
+    def physics_samples(self, batch):
+        """The grasps of this step that the training terms (nicag.model.physics) score:
+        the batch; a strategy that trains on more grasps in a step (replayed ones) gives
+        those too, so that no grasp it learns is learned without them."""
+        return batch
+
     def extra_losses(self, batch) -> dict[str, torch.Tensor]:
         """Loss terms (scalars) added to the minibatch's mean grasp loss: replay,
         distillation, penalties. Named, so that logs show each."""
@@ -270,6 +276,9 @@ class _StrategyHooks(LoopHooks):
         self.strategy.weights = weights
         self.strategy.losses = self.strategy.minibatch_losses(batch)
         return self.strategy.losses
+
+    def physics_samples(self, batch):
+        return self.strategy.physics_samples(batch)
 
     def before_epoch(self, epoch):
         self.strategy.epoch = epoch
