@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import torch
 
 from nicag.cl.memory import STRONG, WEAK, diverse_strongly_learned, rainbow_select, reservoir_slots, weakly_learned
-from nicag.cl.replay import DISTILL, DISTILL_AUGMENTATIONS, DISTILL_GATES, REPLAY, ReplayStrategy, Retrieval
+from nicag.cl.replay import DISTILL, DISTILL_GATES, REPLAY, ReplayStrategy, Retrieval, check_augmentation
 from nicag.errors import InputError
 
 RANDOM_HALVES = ("reservoir", "uniform_each_update")
@@ -38,6 +38,11 @@ class NIParams:
     lambda_replay: float = 0.5  # Table 1
     augment: bool = True  # retrieved samples are jittered, thinned and turned (the paper)
     perturbations: int = 6  # T of rainbow memory (NI-WL-RM only)
+    # the replayed copies' turns: "so3" (about all axes, the paper's), "vertical", "upright"
+    replay_augmentation: str = "so3"
+
+    def __post_init__(self):
+        check_augmentation("replay_augmentation", self.replay_augmentation)
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,7 @@ class NIRDParams(NIParams):
     random_half: str = "reservoir"
 
     def __post_init__(self):
+        super().__post_init__()
         _check_choice("random_half", self.random_half, RANDOM_HALVES)
 
 
@@ -66,13 +72,16 @@ class NIKDParams:
     # the copies distilled: "upright" (not turned), "vertical" (turned about the object's
     # vertical, which the model is equivariant to), "so3" (about all axes, as the replayed ones)
     distill_augmentation: str = "vertical"
+    # the replayed copies' turns (the weakly learned half, and strong rows the gate replays)
+    replay_augmentation: str = "so3"
 
     def __post_init__(self):
         from nicag.cl.distill import SCALES
 
         _check_choice("loss_scale", self.loss_scale, SCALES)
         _check_choice("distill_gate", self.distill_gate, DISTILL_GATES)
-        _check_choice("distill_augmentation", self.distill_augmentation, DISTILL_AUGMENTATIONS)
+        check_augmentation("distill_augmentation", self.distill_augmentation)
+        check_augmentation("replay_augmentation", self.replay_augmentation)
         for name in ("lambda_replay", "lambda_kl", "lambda_theta", "lambda_v"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from nicag.cl.memory import rainbow_select, reservoir_update
-from nicag.cl.replay import ReplayStrategy
+from nicag.cl.replay import ReplayStrategy, check_augmentation
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,11 @@ class ERRMParams:
     lambda_replay: float = 0.5  # Table 1
     augment: bool = True  # rainbow memory trains on augmented memory samples
     perturbations: int = 6  # T, the perturbed copies each uncertainty is measured over
+    # the replayed copies' turns: "so3" (about all axes, the paper's), "vertical", "upright"
+    replay_augmentation: str = "so3"
+
+    def __post_init__(self):
+        check_augmentation("replay_augmentation", self.replay_augmentation)
 
 
 class ERRM(ReplayStrategy):

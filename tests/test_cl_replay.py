@@ -71,6 +71,23 @@ def test_distilled_copies_are_turned_as_distill_augmentation_says(dlr):
             assert height_kept == (kind in ("upright", "vertical")), (copies, use)
 
 
+@pytest.mark.parametrize("name", ["ni-wl-rm-kd", "ni-wl-rm", "er-rm"])
+def test_replayed_copies_are_turned_as_replay_augmentation_says(dlr, name):
+    stored = hand_pool().samples.grasps.t
+    for copies in ("vertical", "upright", "so3"):
+        strategy = make_strategy(name, tiny_model(dlr), SMALL_TRAIN, memory_size=12,
+                                 params={"replay_augmentation": copies})
+        _with_hand_memory(strategy, TWO_PARTS if name != "er-rm" else [WEAK] * 12)
+        retrieved, union = strategy.retrieve_parts(12)
+        replayed = [union.subset(rows) for use, rows in retrieved if use == REPLAY]
+        assert replayed
+        for picked in replayed:
+            t, original = picked.grasps.t.double(), stored[tags(picked)].double()
+            assert torch.allclose(t.norm(dim=-1), original.norm(dim=-1), atol=1e-5), (name, copies)
+            assert torch.allclose(t, original, atol=1e-6) == (copies == "upright"), (name, copies)
+            assert torch.allclose(t[:, 2], original[:, 2], atol=1e-5) == (copies != "so3"), (name, copies)
+
+
 def test_lambda_replay_weighs_the_replayed_rows_only(dlr):
     """The same step at lambda_replay 0.5 and 2: the current and distillation terms are
     equal, the replay term four times larger; for ER too."""
@@ -213,6 +230,9 @@ def test_distillation_terms_equal_numbers_worked_out_by_hand(dlr):
 def test_bad_gate_and_copies_and_random_half_are_named(dlr):
     for name, field, value in (("ni-wl-rm-kd", "distill_gate", "sometimes"),
                                ("ni-wl-rm-kd", "distill_augmentation", "tilted"),
-                               ("ni-wl-rd", "random_half", "reservior")):
+                               ("ni-wl-rd", "random_half", "reservior"),
+                               ("ni-wl-rd", "replay_augmentation", "sideways"),
+                               ("ni-wl-rm-kd", "replay_augmentation", "tilted"),
+                               ("er-rm", "replay_augmentation", "so2")):
         with pytest.raises(InputError, match=f"{field} must be one of .*{value}"):
             make_strategy(name, tiny_model(dlr), SMALL_TRAIN, memory_size=4, params={field: value})

@@ -26,6 +26,8 @@ literal reading as one value:
   model is asked what it answers on these copies; it was scored, and learned, upright.
 
 Params without these fields distil every retrieved sample, augmented as the replayed ones.
+`replay_augmentation` (the same three values; "so3", the paper's, where Params lack it)
+says how the replayed copies are turned.
 """
 
 from __future__ import annotations
@@ -51,6 +53,15 @@ DISTILL_AUGMENTATION = {
     "so3": RETRIEVAL_AUGMENTATION,
 }
 DISTILL_AUGMENTATIONS = tuple(DISTILL_AUGMENTATION)
+
+
+def check_augmentation(name: str, value) -> None:
+    """Refuse a `distill_augmentation` or `replay_augmentation` that is not one of
+    DISTILL_AUGMENTATIONS, naming the field."""
+    from nicag.errors import InputError
+
+    if value not in DISTILL_AUGMENTATION:
+        raise InputError(f"{name} must be one of {', '.join(DISTILL_AUGMENTATIONS)}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -236,7 +247,7 @@ class ReplayStrategy(Strategy):
             return None
         if use == DISTILL:
             return DISTILL_AUGMENTATION[getattr(self.params, "distill_augmentation", "so3")]
-        return RETRIEVAL_AUGMENTATION
+        return DISTILL_AUGMENTATION[getattr(self.params, "replay_augmentation", "so3")]
 
     def kd_weights(self):
         p = self.params
