@@ -264,9 +264,12 @@ class GraspCVAE(nn.Module):
 
         - "energy" (the default): the n with the lowest grasp energy
           (`nicag.model.physics.grasp_energy`: the training terms with the generation
-          weights, no simulation). `fields` (a FieldStack, one field per cloud, in the
-          clouds' frame) lets it see hand points inside the object; without it the energy
-          reads the cloud alone (object points inside the hand, fingers' distance to it);
+          weights, no simulation) among the draws that would pass the start check, then
+          the shallowest of the rest (`nicag.model.physics.rank_draws`: no hand sphere
+          more than 4 mm inside the object). `fields` (a FieldStack, one field per cloud,
+          in the clouds' frame) lets it see hand points inside the object; without it the
+          energy reads the cloud alone (object points inside the hand, fingers' distance
+          to it) and ranks alone;
         - "consistency": the n with the smallest `reconstruction_error`.
 
         oversample=1 keeps every draw (docs/model.md).
@@ -295,12 +298,12 @@ class GraspCVAE(nn.Module):
         grasp, _ = self._decode_vector(self.decoder(inputs), frames)
         if draws > int(n):
             if select == "energy":
-                from nicag.model.physics import grasp_energy
+                from nicag.model.physics import draw_scores, rank_draws
 
-                score = grasp_energy(self, grasp, clouds, fields)
+                order = rank_draws(*draw_scores(self, grasp, clouds, fields))
             else:
-                score = self._consistency(inputs[..., : features.shape[-1]], frames, grasp)
-            keep = score.topk(int(n), dim=1, largest=False).indices.sort(dim=1).values
+                order = self._consistency(inputs[..., : features.shape[-1]], frames, grasp).argsort(dim=1, stable=True)
+            keep = order[:, : int(n)].sort(dim=1).values
             grasp = grasp[torch.arange(len(clouds), device=keep.device)[:, None], keep]
         return grasp[0] if single else grasp
 

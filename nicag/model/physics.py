@@ -32,6 +32,12 @@ from nicag.errors import InputError
 from nicag.grasp import Grasp
 
 TERMS = ("hand_in_object", "object_in_hand", "contact", "self_penetration", "joint_limits")
+# not a term: the deepest reach of any hand sphere into the object (m), from its field
+DEEPEST = "deepest_overlap"
+# a draw whose deepest sphere reaches further in than this would fail the start check
+# (5 mm on the real meshes, SimConfig.max_initial_depth); a millimetre of margin for the
+# spheres' approximation of the hand
+START_OVERLAP_LIMIT = 0.004
 
 
 @dataclass(frozen=True)
@@ -122,13 +128,18 @@ def grasp_terms(kinematics, body, grasps: Grasp, free: torch.Tensor, lower, uppe
 
     clouds (O, N, 3) with cloud_index (R,); fields a FieldStack aligned with clouds (the
     hand-in-object term needs it and is left out without one); free (R, F) the free joints.
+    With DEEPEST in `which` (and fields), also the deepest sphere overlap of each grasp.
     """
     poses = kinematics.link_poses_tensor(grasps.theta, wrist=grasps)  # in the object frame
     centres = body.sphere_centres(poses)
     radius = body.sphere_radius.to(centres.dtype)
     out = {}
-    if "hand_in_object" in which and fields is not None:
-        out["hand_in_object"] = energy_terms.sphere_overlap(radius, fields.distance(centres, cloud_index))
+    if fields is not None and ("hand_in_object" in which or DEEPEST in which):
+        distance = fields.distance(centres, cloud_index)
+        if "hand_in_object" in which:
+            out["hand_in_object"] = energy_terms.sphere_overlap(radius, distance)
+        if DEEPEST in which:
+            out[DEEPEST] = (radius - distance).clamp(min=0).amax(dim=-1)
     if "object_in_hand" in which:
         out["object_in_hand"] = energy_terms.points_inside_spheres(clouds, centres, radius, cloud_index)
     if "contact" in which:
@@ -197,15 +208,43 @@ def evaluate_physics(model, kinematics, samples, weights: PhysicsWeights, batch_
 def grasp_energy(model, grasps: Grasp, clouds: torch.Tensor, fields=None,
                  weights: PhysicsWeights = GENERATION_WEIGHTS, chunk: int = 256) -> torch.Tensor:
     """(B, K) the weighted sum of the terms for grasps (B, K) on clouds (B, N, 3), with
-    their fields (a FieldStack of B) when known: the energy `generate` ranks draws by."""
+    their fields (a FieldStack of B) when known."""
+    return draw_scores(model, grasps, clouds, fields, weights, chunk)[0]
+
+
+def rank_draws(energy: torch.Tensor, deepest: torch.Tensor | None, limit: float = START_OVERLAP_LIMIT) -> torch.Tensor:
+    """(B, K) the order `generate` keeps draws in, best first, along the last axis: the
+    draws whose deepest sphere overlap is at most `limit` by their energy, then the others
+    by their overlap (shallowest first). A draw that would fail the start check never
+    outranks one that passes it, however well its fingers touch. Without overlaps (no
+    field), by energy alone."""
+    if deepest is None:
+        return energy.argsort(dim=-1, stable=True)
+    over = deepest > limit
+    # every passing draw before every failing one; within each group its own order
+    key = torch.where(over, deepest.to(torch.float64), energy.to(torch.float64))
+    span = key.abs().amax() + 1.0
+    return (key + over.to(torch.float64) * 2 * span).argsort(dim=-1, stable=True)
+
+
+@torch.no_grad()
+def draw_scores(model, grasps: Grasp, clouds: torch.Tensor, fields=None, weights: PhysicsWeights = GENERATION_WEIGHTS,
+                chunk: int = 256) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """(energy, deepest): (B, K) the weighted sum of the terms for grasps (B, K) on clouds
+    (B, N, 3), and (B, K) the deepest sphere overlap of each (None without `fields`, a
+    FieldStack of B): what `generate` ranks its draws by (`rank_draws`)."""
     count, draws = grasps.batch_shape
     kinematics = model.hand.kinematics(dtype=torch.float32, device=clouds.device)
     flat = Grasp(grasps.t.reshape(-1, 3), grasps.q.reshape(-1, 4), grasps.theta.reshape(count * draws, -1))
     index = torch.arange(count, device=clouds.device).repeat_interleave(draws)
     subset = _even_subset(clouds.to(torch.float32), weights.cloud_points)
-    parts = []
+    parts, deepest = [], []
+    which = weights.active_terms + ((DEEPEST,) if fields is not None else ())
     for start in range(0, len(index), chunk):
         rows = slice(start, start + chunk)
-        values = _model_terms(model, kinematics, flat[rows], subset, index[rows], fields, weights.active_terms)
-        parts.append(sum(getattr(weights, name) * value for name, value in values.items()))
-    return torch.cat(parts).reshape(count, draws)
+        values = _model_terms(model, kinematics, flat[rows], subset, index[rows], fields, which)
+        parts.append(sum(getattr(weights, name) * values[name] for name in weights.active_terms if name in values))
+        if DEEPEST in values:
+            deepest.append(values[DEEPEST])
+    energy = torch.cat(parts).reshape(count, draws)
+    return energy, torch.cat(deepest).reshape(count, draws) if deepest else None
