@@ -128,7 +128,7 @@ class ReplayStrategy(Strategy):
         retrieved, union = self.retrieve_parts(len(batch))
         self.last_trained = batch if union is None else SampleSet.concat([batch, union])
         if self.previous is not None and any(use == DISTILL for use, _ in retrieved):
-            return self._replay_and_distill(batch, retrieved, union)
+            return self._replay_and_distill(batch, retrieved, self.last_trained)
         replayed = [union.subset(rows) for use, rows in retrieved if use == REPLAY]
         together = SampleSet.concat([batch, *replayed]) if replayed else batch
         loss = self.batch_loss(together)
@@ -137,17 +137,16 @@ class ReplayStrategy(Strategy):
             out["replay"] = self.params.lambda_replay * loss[len(batch):].mean()
         return out
 
-    def _replay_and_distill(self, batch, retrieved, union) -> dict[str, torch.Tensor]:
-        """Eq. 7 with distillation: one call of the current model over the batch and every
-        retrieved grasp, one of the previous model over the grasps retrieved to distil, one
-        kinematics pass over every predicted hand and one over every reference hand. The
-        gate (`distill_rows`) then sends each of those grasps to distillation or replay."""
+    def _replay_and_distill(self, batch, retrieved, together) -> dict[str, torch.Tensor]:
+        """Eq. 7 with distillation: one call of the current model over `together` (the
+        batch, then every retrieved grasp), one of the previous model over the grasps
+        retrieved to distil, one kinematics pass over every predicted hand and one over
+        every reference hand. The gate (`distill_rows`) then sends each of those grasps to
+        distillation or replay."""
         from nicag.cl.distill import distillation_terms, previous_outputs
-        from nicag.data.samples import SampleSet
         from nicag.grasp import Grasp
         from nicag.losses import grasp_loss
 
-        together = SampleSet.concat([batch, union])
         n, total = len(batch), len(together)
         replay_rows = [rows + n for use, rows in retrieved if use == REPLAY]
         candidates = torch.cat([rows + n for use, rows in retrieved if use == DISTILL])
@@ -190,7 +189,7 @@ class ReplayStrategy(Strategy):
         object's. The batch alone where the retrieved grasps lack the objects' fields (a
         buffer saved before it kept them), so that the batch keeps its hand-in-object term."""
         trained = self.last_trained
-        if trained is None or trained is batch or (trained.fields is None and batch.fields is not None):
+        if trained is None or (trained.fields is None and batch.fields is not None):
             return batch
         return trained
 
