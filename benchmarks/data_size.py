@@ -61,10 +61,10 @@ def source_for(datasets, objects: int, grasps: int):
 def write_subset(dataset, objects: int, grasps: int, folder: Path):
     """The cell's dataset in `folder`: the first `objects` experiences, the first `grasps`
     grasps of each, split again 6:2:2 from the object's seed; returns it opened."""
-    from nicag.data.experience import split_labels
-    from nicag.data.storage import open_dataset, write_experience, write_manifest
+    from nicag.data.experience import SPLITS, split_labels
+    from nicag.data.storage import open_dataset, read_manifest, write_experience, write_manifest
 
-    manifest = json.loads((dataset.path / "manifest.json").read_text())
+    manifest = read_manifest(dataset.path)
     entries, order = [], list(dataset.order[:objects])
     (folder / "objects").mkdir(parents=True, exist_ok=True)
     for name in order:
@@ -74,7 +74,7 @@ def write_subset(dataset, objects: int, grasps: int, folder: Path):
             metrics={key: value[:grasps] for key, value in experience.metrics.items()})
         entry = dict(dataset.entry(name))
         digest, size = write_experience(folder / entry["file"], kept)
-        counts = {split: int((kept.split == k).sum()) for k, split in enumerate(("train", "val", "test"))}
+        counts = {split: int((kept.split == k).sum()) for k, split in enumerate(SPLITS)}
         entry.update(sha256=digest, bytes=size, grasps=grasps, splits=counts,
                      subset_of={"dataset": str(dataset.path), "grasps": dataset.entry(name)["grasps"]})
         entries.append(entry)
@@ -103,6 +103,7 @@ def main() -> None:
 
     from nicag.data.standard import resolve_data
     from nicag.data.storage import open_dataset
+    from nicag.io import write_text_atomic
     from nicag.objects import load_object_set
     from nicag.sim import with_rules
     from nicag.train import TRAIN_PRESETS, best_record
@@ -118,7 +119,8 @@ def main() -> None:
             rows.append(json.loads(result_path.read_text()))
             continue
         started = time.perf_counter()
-        subset = write_subset(source_for(datasets, objects, grasps), objects, grasps, out / cell / "data")
+        source = source_for(datasets, objects, grasps)
+        subset = write_subset(source, objects, grasps, out / cell / "data")
         train_grasps = sum(subset.entry(name)["splits"]["train"] for name in subset.order)
         steps_per_epoch = math.ceil(train_grasps / TRAIN_PRESETS["quick"].batch_size)
         epochs = math.ceil(args.steps / steps_per_epoch) if args.steps else args.epochs
@@ -127,8 +129,7 @@ def main() -> None:
         hand = subset.hand()
         sim_config = with_rules(subset.sim_config(), "headline")
         seen = [subset.experience(name).object() for name in subset.order]
-        line = {"cell": cell, "objects": objects, "grasps": grasps, "source": str(subset.entry(subset.order[0])
-                                                                                    ["subset_of"]["dataset"]),
+        line = {"cell": cell, "objects": objects, "grasps": grasps, "source": str(source.path),
                 "train_grasps": train_grasps, "steps_asked": args.steps, "steps_per_epoch": steps_per_epoch,
                 "epochs": len(history), "best_epoch": best["epoch"], "val_total": best["val_total"],
                 "val_baseline": best["val_baseline"], "at_mean_grasp": best["at_mean_grasp"],
@@ -136,19 +137,20 @@ def main() -> None:
                 "seen": judge(model, hand, seen, args.n, args.seed, sim_config, ("own", "every draw")),
                 "unseen": judge(model, hand, unseen, args.unseen_n, args.seed, sim_config, ("own", "every draw"))}
         line["seconds"] = time.perf_counter() - started
-        result_path.write_text(json.dumps(line, indent=1))
+        write_text_atomic(result_path, json.dumps(line, indent=1))  # a half-written result would be read back
         rows.append(line)
         print(f"== {cell} done in {line['seconds']:.0f} s", flush=True)
 
     print("\n| objects x grasps | train grasps | epochs (best), steps | val L (mean grasp) | own seen | own unseen "
           "| every draw seen | every draw unseen | start depth own seen / unseen (cm) | s |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    batch = TRAIN_PRESETS["quick"].batch_size  # results of an older version lack steps_per_epoch
     for r in rows:
         def rate(split, row):
             s = r[split][row]
             return f"{100 * s['success_rate']:.1f}% ({100 * s['paper_success_rate']:.1f}%)"
 
-        print(f"| {r['cell']} | {r['train_grasps']} | {r['epochs']} ({r['best_epoch']}), {r['epochs'] * r.get('steps_per_epoch', math.ceil(r['train_grasps'] / 32))} "
+        print(f"| {r['cell']} | {r['train_grasps']} | {r['epochs']} ({r['best_epoch']}), {r['epochs'] * r.get('steps_per_epoch', math.ceil(r['train_grasps'] / batch))} "
               f"| {r['val_total']:.2f} ({r['val_baseline']:.2f}) | {rate('seen', 'own')} | {rate('unseen', 'own')} "
               f"| {rate('seen', 'every draw')} | {rate('unseen', 'every draw')} "
               f"| {r['seen']['own']['penetration_depth_cm']:.2f} / {r['unseen']['own']['penetration_depth_cm']:.2f} "
